@@ -38,6 +38,12 @@ def add_parser(sub: Any) -> None:
     parser.add_argument("--tilt", type=float, default=15.0, help="camera tilt from nadir, deg")
     parser.add_argument("--method", default="default", help="crop-row method: default|thesis")
     parser.add_argument("--priority", type=int, default=10)
+    parser.add_argument(
+        "--camera-timeout", type=float, default=1.0, help="no frame this long: hold, s"
+    )
+    parser.add_argument(
+        "--hold-timeout", type=float, default=8.0, help="held this long unrecovered: RTL, s"
+    )
     session.add_arguments(parser)
     parser.set_defaults(func=run)
 
@@ -88,9 +94,10 @@ def run(args: argparse.Namespace) -> int:
         finally:
             loop.close()
             rt.close()
-        print(f"{rt.name} stopped: {rt.stop_reason or loop.mission.state}", flush=True)
+        print(f"{rt.name} stopped: {rt.stop_reason or loop.outcome()}", flush=True)
         log.info("counters %s", loop.mission.counters)
-    return 0 if loop.mission.state == "done" else 1
+    # done after a safe-state RTL is a safe end, not a completed mission
+    return 0 if loop.mission.state == "done" and not loop.aborted else 1
 
 
 def now() -> float:

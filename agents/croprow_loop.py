@@ -3,6 +3,10 @@
 One thread: it reads frames with a short timeout (so the mission's timers run when the
 camera is silent), hands acks, telemetry and liveliness to the mission and performs its
 effects. Vision is pure (``agents.croprow``, ``agents.follower``); the mission is sans-IO.
+Frames pass ``agents.camera_health.CameraHealth`` first: a bad frame (undecodable, or of
+another size) never reaches the mission, and each change of the camera's condition is
+logged and published on ``uav/<id>/data/croprow/camera``. The mission's state changes go
+to ``uav/<id>/data/croprow/state``.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import time
 from typing import Any
 
 from agents import croprow, follower
+from agents.camera_health import CameraHealth
 from agents.croprow_agent import detection_message
 from agents.mission import CropRowMission, Guidance, MissionConfig, Send, StateChange
 from agents.runtime import AgentRuntime
@@ -28,7 +33,7 @@ WAIT_VEHICLE_S = 30.0  # for the vehicle's first position before the mission sta
 class CropRowLoop:
     def __init__(self, rt: AgentRuntime, source: Any, args: argparse.Namespace) -> None:
         self.rt = rt
-        self.source = source
+        self.camera = CameraHealth(source, window_s=min(args.camera_timeout, 1.0))
         self.method: croprow.Method = args.method
         self.fov_deg, self.tilt_deg = args.fov, args.tilt
         self.alt_m = args.alt
@@ -39,10 +44,14 @@ class CropRowLoop:
                 row_spacing_m=args.spacing,
                 rows=args.rows,
                 first_shift=args.first_shift,
+                camera_timeout_s=args.camera_timeout,
+                hold_timeout_s=args.hold_timeout,
             )
         )
         self.acks: queue.SimpleQueue[tuple[str, Ack]] = queue.SimpleQueue()
         self.seq = 0
+        self.aborted = ""  # why the mission flew RTL from a hold (a safe state, not the end)
+        self._last: tuple[str, str] = ("idle", "")
 
     def clock(self) -> float:
         """The mission's clock: the wall clock. Its row logic is in metres, so only the
@@ -58,8 +67,11 @@ class CropRowLoop:
                 return
         self._perform(self.mission.start(self.clock()))
         while not self.rt.stop.is_set() and self.mission.state != "done":
-            frame = self.source.read(FRAME_TIMEOUT_S)
+            frame = self.camera.read(FRAME_TIMEOUT_S)
             now = self.clock()
+            report = self.camera.poll(now)
+            if report is not None:
+                self.rt.publish_state(report.state, report.detail, report.counters, topic="camera")
             self._inputs(now)
             if frame is not None:
                 self._perform(self.mission.on_frame(self._guidance(frame), now))
@@ -108,7 +120,7 @@ class CropRowLoop:
             )
         if g is None:
             return None
-        return Guidance(g.lateral_offset_m, g.heading_error_deg, det.confidence)
+        return Guidance(g.lateral_offset_m, g.heading_error_deg, det.confidence, g.support)
 
     def _perform(self, effects: list[Any]) -> None:
         for eff in effects:
@@ -116,6 +128,9 @@ class CropRowLoop:
                 handle = self.rt.client.send(self.rt.vehicle, eff.name, eff.args, ttl_s=eff.ttl_s)
                 handle.add_done_callback(functools.partial(self._acked, eff.tag))
             elif isinstance(eff, StateChange):
+                if eff.state == "rtl" and self._last[0] == "hold" and not self.aborted:
+                    self.aborted = f"{self._last[1]}; then {eff.detail}"
+                self._last = (eff.state, eff.detail)
                 if eff.state == "search":
                     self.rt.mission_started = True  # airborne: landing from now on ends it
                 log.info("%s: %s (%s)", self.rt.name, eff.state, eff.detail)
@@ -124,5 +139,15 @@ class CropRowLoop:
     def _acked(self, tag: str, ack: Ack) -> None:
         self.acks.put((tag, ack))  # on a zenoh thread: hand over
 
+    def outcome(self) -> str:
+        """One sentence: how the mission ended (or where it stopped)."""
+        state, detail = self._last
+        if self.aborted:
+            return f"aborted to a safe landing ({self.aborted}), now {state}"
+        return f"{state}: {detail}" if detail else state
+
     def close(self) -> None:
-        self.source.close()
+        c = self.camera
+        detail = f"{c.frames} good and {c.bad} bad frames, {c.silences} silences"
+        self.rt.publish_state("closed", detail, c.counters(), topic="camera")
+        c.close()

@@ -164,10 +164,17 @@ class AgentRuntime:
         self.session.put(keys.data(self.vehicle, self.kind, topic), messages.encode(value))
 
     def publish_state(
-        self, state: str, detail: str, counters: dict[str, int] | None = None
+        self,
+        state: str,
+        detail: str,
+        counters: dict[str, int] | None = None,
+        *,
+        topic: str = "state",
     ) -> None:
+        """An ``AgentStatus`` on ``uav/<id>/data/<kind>/<topic>`` (``state``: the agent's
+        own; ``camera``: its camera's condition)."""
         self.publish(
-            "state",
+            topic,
             AgentStatus(
                 agent=self.name,
                 vehicle=self.vehicle,
