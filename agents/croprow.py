@@ -31,6 +31,7 @@ F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
 DEFAULT_MIN_CONFIDENCE = 0.1
 MAX_ROWS = 12  # rows reported on each side of the tracked centre row
+SUPPORTED = 0.4  # band coherence at which rows really show (bare soil: 0..0.3; crop: 0.5..0.7)
 _SAMPLE_ROWS = np.arange(0, rowmodel.WORK_HEIGHT, 4, dtype=np.float64)
 _SAMPLE_IDX = _SAMPLE_ROWS.astype(np.intp)
 _QUARTER = len(_SAMPLE_ROWS) // 4
@@ -40,11 +41,29 @@ _QUARTER = len(_SAMPLE_ROWS) // 4
 class CropRow:
     """One crop row: ``points`` (N, 2) float64 (x, y) frame pixels, top to bottom, inside the
     frame; ``confidence`` in [0, 1]; ``offset``: its place counted from the tracked centre
-    row (0), negative to the left."""
+    row (0), negative to the left; ``support`` (N,) float64 in [0, 1] or None (not known):
+    how cleanly the rows show at each point's image row (the default method's band
+    coherence around the centre row, shared by its neighbours). Where the rows have not
+    begun or have ended, the periodic model still draws them through bare soil; those
+    points have a low support (below ``SUPPORTED``)."""
 
     points: F64
     confidence: float
     offset: int
+    support: F64 | None = None
+
+    def supported(self, threshold: float = SUPPORTED) -> npt.NDArray[np.bool_]:
+        """(N,) mask of the points where the rows really show (all when not known)."""
+        if self.support is None:
+            return np.ones(len(self.points), dtype=np.bool_)
+        return self.support >= threshold
+
+    def support_share(self) -> float:
+        """Share of the image height over which this row really shows (1.0 when not known;
+        the points of a row with a support are the default method's samples, one per band)."""
+        if self.support is None:
+            return 1.0
+        return float(np.count_nonzero(self.supported())) / len(_SAMPLE_ROWS)
 
     def x_at(self, y: float) -> float:
         """x at image row ``y``, linear between points, extended along the end segments."""
@@ -138,7 +157,12 @@ def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> R
     last = (vis.shape[1] - np.argmax(vis[:, ::-1], axis=1)).tolist()
     conf = (model.confidence * share[keep]).tolist()
     offs = ks[keep].tolist()
-    rows = tuple(CropRow(pts[i, first[i] : last[i]], conf[i], offs[i]) for i in range(len(keep)))
+    coherence = model.band_coherence[_SAMPLE_IDX // rowmodel.BAND_ROWS]
+    coherence.setflags(write=False)
+    rows = tuple(
+        CropRow(pts[i, first[i] : last[i]], conf[i], offs[i], coherence[first[i] : last[i]])
+        for i in range(len(keep))
+    )
     mid = int(np.argmin(np.abs(ys - (h - 1) / 2.0)))
     near = int(np.argmin(np.abs(xs[keep, mid] - (w - 1) / 2.0)))
     return RowDetection(w, h, "default", rows, near, model.confidence, model)

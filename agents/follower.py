@@ -69,6 +69,7 @@ from agents.croprow import CropRow, RowDetection
 
 F64 = npt.NDArray[np.float64]
 Projection = Literal["pinhole", "thesis"]
+MIN_FIT_POINTS = 4  # supported points a ground line is fitted to (else all points)
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,7 +121,10 @@ class Guidance:
     the right; ``heading_error_deg``: the row's direction relative to forward, > 0 when it
     turns to the right (0 for the thesis' flat model, which has none); ``gain_forward_m``,
     ``gain_right_m``: the gain vector G, a body-frame move onto and along the row;
-    ``confidence`` in [0, 1]: the followed row's detection confidence (1 when not known).
+    ``confidence`` in [0, 1]: the followed row's detection confidence (1 when not known);
+    ``support`` in [0, 1]: the share of the image height over which the row really shows
+    (1 when not known): low while only the far ends of the rows are in view at a row's
+    start, or its near stub at the end. The offset and heading come from that part only.
     """
 
     lateral_offset_m: float
@@ -129,6 +133,7 @@ class Guidance:
     gain_right_m: float
     projection: Projection
     confidence: float = 1.0
+    support: float = 1.0
 
 
 def thesis_geometry(camera: Camera) -> ThesisGeometry:
@@ -172,8 +177,15 @@ def pinhole_guidance(
 ) -> Guidance | None:
     """Lateral offset and heading of a row from its projected points (a least-squares ground
     line ``right = a + b forward``); G goes to the row's point ``lookahead_m`` ahead (default
-    the thesis' d_y). None when fewer than two points lie below the horizon."""
+    the thesis' d_y). None when fewer than two points lie below the horizon.
+
+    Only the points where the row really shows are fitted (``CropRow.supported``), when
+    there are ``MIN_FIT_POINTS`` of them: the periodic model's extension over bare soil
+    before a row starts is a guess, and following it settles on a neighbour row."""
     ground, ok = ground_points(camera, row.points)
+    real = row.supported()
+    if np.count_nonzero(ok & real) >= MIN_FIT_POINTS:
+        ok = ok & real
     fwd, right = ground[ok, 0], ground[ok, 1]
     if len(fwd) < 2 or float(np.ptp(fwd)) < 1e-9:
         return None
@@ -208,4 +220,6 @@ def follow(
         guidance: Guidance | None = thesis_gain(camera, row.x_at(camera.centre_px[1]))
     else:
         guidance = pinhole_guidance(camera, row)
-    return None if guidance is None else replace(guidance, confidence=row.confidence)
+    if guidance is None:
+        return None
+    return replace(guidance, confidence=row.confidence, support=row.support_share())

@@ -1,14 +1,23 @@
 """The crop-row mission (thesis Fig. 38) as a sans-IO state machine.
 
 Theory of operation. ``start`` takes off to ``takeoff_alt_m`` (2 m). SEARCH advances
-slowly until rows appear in ``confirm_frames`` consecutive frames, then FOLLOW streams
-velocity setpoints built from the line follower's guidance: cruise speed along the row,
-a lateral velocity proportional to the lateral offset and a yaw rate proportional to the
-heading error (both saturated). When the row is out of sight for ``lost_row_m``
-(longer than a gap in the row) it has ended: OVERSHOOT brakes (or flies ``overshoot_m``
-on), SHIFT moves sideways by one row spacing (within 8 cm), TURN yaws to the reverse of
-the row's heading, and SEARCH looks for the next row; the shift side alternates
-(a serpentine). A search that travels ``search_distance_m`` without rows counts as a
+slowly along its search line (see below) until a row shows over ``confirm_support`` of
+the image height, near that line, in ``confirm_frames`` consecutive frames; then FOLLOW
+streams velocity setpoints built from the line follower's guidance: cruise speed along
+the row, a lateral velocity proportional to the lateral offset and a yaw rate
+proportional to the heading error (both saturated); frames that show less than
+``follow_support`` of the row steer nothing. When the row is out of sight for
+``lost_row_m`` (longer than a gap in the row) it has ended: OVERSHOOT brakes (or flies
+``overshoot_m`` on), SHIFT flies to one row spacing beside the row's averaged line
+(within 8 cm), TURN yaws to the reverse of the row's averaged heading, and SEARCH looks
+for the next row; the shift side alternates (a serpentine).
+
+The row choice is sticky. At a row's start the camera sees only the far ends of the rows
+and the row model's extension of them over bare soil is a guess, off by up to half a
+spacing: following it settles on the neighbour row. So the search does not steer on what
+it sees; it flies the *search line*, the next row's expected centre line (through the
+shift target, along the reversed heading; after take-off, straight ahead), held in
+position and heading, and it accepts only a row within half a spacing of that line. A search that travels ``search_distance_m`` without rows counts as a
 failed search; after ``max_failed_searches`` the field has ended and the mission flies
 RTL and is DONE once landed. ``rows`` (when known) ends the field after that many rows.
 
@@ -50,6 +59,8 @@ class MissionConfig:
     # or a stretch where the edge row is too faint to detect, ~2 m in the default field)
     overshoot_m: float = 0.0  # the row is lost only once the camera's near edge passed its end
     confirm_frames: int = 2
+    confirm_support: float = 0.6  # a row is found once it reaches this far down the image
+    follow_support: float = 0.3  # less of the row in view steers nothing (its end is near)
     search_distance_m: float = 5.0
     shift_tolerance_m: float = 0.08  # the next row must be under the camera's centre
     altitude_gain: float = 1.0  # (m/s) per m of altitude error, holding takeoff_alt_m
@@ -67,6 +78,7 @@ class Guidance:
     lateral_offset_m: float  # > 0: the row is to the right
     heading_error_deg: float  # > 0: the row turns right
     confidence: float = 1.0
+    support: float = 1.0  # share of the image height over which the row really shows
 
 
 @dataclass(frozen=True)
@@ -116,6 +128,8 @@ class CropRowMission:
     _last_seen: tuple[float, float] | None = None
     _row_point: tuple[float, float] | None = None  # where the row was last in view
     _overrun_m: float = 0.0  # how far past that point the vehicle went before the turn
+    _shift_to: tuple[float, float] | None = None  # the shift's absolute target (north, east)
+    _line: tuple[float, float, float] | None = None  # the search line: north, east, heading
     _shift_sign: float = 1.0
     _hold_since: float | None = None
     _resume: State | None = None  # where a camera hold goes back to when frames return
@@ -210,12 +224,23 @@ class CropRowMission:
 
     def _search(self, g: Guidance | None, now: float) -> None:
         c = self.config
+        expected = self._expected_offset()
+        if g is not None and g.support < c.confirm_support:
+            g = None  # only the far ends of the rows: a guess that may be the neighbour row
+        off_line = (
+            g is not None
+            and expected is not None
+            and abs(g.lateral_offset_m - expected) > c.row_spacing_m / 2.0
+        )
+        if off_line:
+            g = None  # nearer the neighbour of the row this search flies along
         if g is not None:
             self._seen += 1
             if self._seen >= c.confirm_frames:
                 self.counters.rows_found += 1
                 self._row_lost_at = None
                 self._last_seen = self._position
+                self._line = None
                 self._set("follow", f"row {self.counters.rows_found} found")
                 self._follow(g, now)
                 return
@@ -231,13 +256,41 @@ class CropRowMission:
             if self.counters.failed_searches >= c.max_failed_searches:
                 self._rtl(f"no row within {budget:.1f} m: the field ended")
                 return
-        # a glimpse of a row already steers: the edge row is seen only near its centre
-        right = _clamp(c.lateral_gain * g.lateral_offset_m, c.max_lateral_m_s) if g else 0.0
-        yaw = _clamp(c.heading_gain * g.heading_error_deg, c.max_yaw_rate_deg_s) if g else 0.0
-        self._setpoint(c.search_speed_m_s, right, yaw)
+        self._line_setpoint(c.search_speed_m_s)
+
+    def _expected_offset(self) -> float | None:
+        """Where the searched row should be: the signed distance (m, > 0 right) from the
+        vehicle to the line the search flies along (None before any position)."""
+        if self._line is None:
+            return None
+        n0, e0, heading = self._line
+        h = math.radians(heading)
+        n, e = self._position
+        return (n0 - n) * -math.sin(h) + (e0 - e) * math.cos(h)
+
+    def _line_setpoint(self, speed: float) -> None:
+        """Fly along the search line (the next row's expected centre line, from the shift
+        target and the last row's heading), pulled back onto it: a body-forward search
+        would drift sideways by the heading error, a decimetre every few metres."""
+        c = self.config
+        if self._line is None or self._heading is None:
+            self._setpoint(speed, 0.0, 0.0)
+            return
+        h = math.radians(self._line[2])
+        lateral = _clamp(c.lateral_gain * (self._expected_offset() or 0.0), c.max_lateral_m_s)
+        v_n = speed * math.cos(h) - lateral * math.sin(h)
+        v_e = speed * math.sin(h) + lateral * math.cos(h)
+        psi = math.radians(self._heading)
+        forward = v_n * math.cos(psi) + v_e * math.sin(psi)
+        right = -v_n * math.sin(psi) + v_e * math.cos(psi)
+        turn = (self._line[2] - self._heading + 180.0) % 360.0 - 180.0
+        yaw_rate = _clamp(c.heading_gain * turn, c.max_yaw_rate_deg_s)
+        self._setpoint(round(forward, 3), round(right, 3), round(yaw_rate, 2))
 
     def _follow(self, g: Guidance | None, now: float) -> None:
         c = self.config
+        if g is not None and g.support < c.follow_support:
+            g = None
         if g is None:
             if self._row_lost_at is None:
                 self._row_lost_at = now
@@ -283,6 +336,7 @@ class CropRowMission:
         s = (n - rn) * along[0] + (e - re_) * along[1]
         north = rn + s * along[0] - side * math.sin(h)
         east = re_ + s * along[1] + side * math.cos(h)
+        self._shift_to = (north, east)
         return "set_position", {
             "north_m": round(north, 3),
             "east_m": round(east, 3),
@@ -306,7 +360,7 @@ class CropRowMission:
     def _step_done(self, now: float) -> None:
         c = self.config
         if self.state == "takeoff":
-            self._begin_search("took off: looking for rows")
+            self._begin_search("took off: looking for rows", None)
         elif self.state == "overshoot":
             if c.rows is not None and self.counters.rows_followed >= c.rows:
                 self._rtl(f"all {c.rows} rows followed")
@@ -330,13 +384,22 @@ class CropRowMission:
             self._step("turn", "set_yaw", yaw, "turning 180 deg")
         elif self.state == "turn":
             self._shift_sign = -self._shift_sign
-            self._begin_search("turned: looking for the next row")
+            heading = None if self._row_heading is None else (self._row_heading + 180.0) % 360.0
+            self._begin_search("turned: looking for the next row", heading, self._shift_to)
         elif self.state == "rtl" and self._landed:
             self._set("done", "landed after the mission")
 
-    def _begin_search(self, detail: str) -> None:
+    def _begin_search(
+        self, detail: str, heading: float | None, point: tuple[float, float] | None = None
+    ) -> None:
+        """Search along the line through ``point`` (default here) at ``heading`` (default
+        the vehicle's own)."""
+        heading = self._heading if heading is None else heading
+        n, e = point or self._position
+        self._line = None if heading is None else (n, e, heading)
         self._row_heading = None  # the next row's own average starts afresh
         self._row_point = None
+        self._shift_to = None
         self._seen = 0
         self._search_from = None
         self._set("search", detail)

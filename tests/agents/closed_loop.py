@@ -56,7 +56,7 @@ class ClosedLoop:
         cam = follower.Camera(w, h, fov, tilt, max(pose.alt_rel_m, 0.3))
         g = follower.follow(det, cam) if det.found else None
         return None if g is None else Guidance(g.lateral_offset_m, g.heading_error_deg,
-                                                det.confidence)  # fmt: skip
+                                                det.confidence, g.support)  # fmt: skip
 
     def run(self, max_s: float = 400.0) -> None:
         p = self.pair

@@ -3,37 +3,49 @@ camera, in memory under a fake clock (the real-process version is `uav demo`'s t
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections import Counter
 
 import msgspec
 import pytest
 from closed_loop import ClosedLoop
 
+from agents import demo_metrics as dm
 from agents.mission import MissionConfig
 from vehicles.sim.fieldmodel import FieldGeometry, default_field
 
 
-def _metrics(cl: ClosedLoop) -> tuple[float, list[float]]:
+def _metrics(cl: ClosedLoop) -> tuple[float, list[float], list[int]]:
+    """The demo's own metrics of the path (cross-track RMS, coverage per row) and the row
+    each follow leg was over, in order."""
     geom = FieldGeometry(cl.spec)
-    follow = [(n, e) for n, e, s in cl.path if s == "follow"]
-    rms = math.sqrt(sum(geom.cross_track(n, e).offset_m ** 2 for n, e in follow) / len(follow))
-    covered = []
-    for line in geom.centrelines(0.2):
-        hits = sum(any(math.dist(p, f) <= 0.25 for f in follow[::3]) for p in line)
-        covered.append(hits / len(line))
-    return rms, covered
+    path = [dm.Sample(0.0, n, e, 2.0, 0.0, s) for n, e, s in cl.path]
+    rms = dm.cross_track_rms(path, geom)
+    assert rms is not None
+    legs: list[int] = []
+    for following, leg in itertools.groupby(path, key=lambda p: p.state == "follow"):
+        if following:
+            rows = Counter(geom.cross_track(p.north_m, p.east_m).row for p in leg)
+            legs.append(rows.most_common(1)[0][0])
+    return rms, dm.row_coverage(path, geom), legs
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test_follows_every_row_of_the_default_field(seed: int) -> None:
+@pytest.mark.parametrize(("seed", "speed"), [(1, 2.0), (2, 2.0), (4, 2.0), (3, 5.0)])
+def test_follows_every_row_of_the_default_field(seed: int, speed: float) -> None:
+    """Seed 4 at 2 m/s once settled on the neighbour row at a row start, where only the
+    far ends of the rows were in view; 5 m/s is the thesis' second field speed."""
     field = msgspec.structs.replace(default_field(), seed=seed)
-    cl = ClosedLoop(field)
+    rows = field.rows
+    config = MissionConfig(rows=rows.count, row_spacing_m=rows.spacing_m, speed_m_s=speed)
+    cl = ClosedLoop(field, config)
     cl.run(max_s=400.0)
     m = cl.mission
     assert m.state == "done"
     assert m.counters.rows_followed == 5
     assert m.counters.holds == 0
-    rms, covered = _metrics(cl)
+    rms, covered, legs = _metrics(cl)
+    assert legs == [0, 1, 2, 3, 4]  # each row once, in order
     assert rms <= 0.10
     assert min(covered) >= 0.90
     north, east, _ = cl.path[-1]

@@ -160,3 +160,86 @@ def test_without_overshoot_it_brakes_shifts_and_turns_to_the_reverse_heading() -
     assert shift.args["tolerance_m"] == 0.08
     out = ack_step(m, out, 1.5)
     assert sends(out)[0].args == {"heading_deg": 181.0, "relative": False, "rate_deg_s": 60.0}
+
+
+def searching(heading: float = 0.0, position: tuple[float, float] = (0.0, 0.0)) -> CropRowMission:
+    """A mission searching for its first row from ``position``, facing ``heading``."""
+    m = CropRowMission(MissionConfig(confirm_frames=2))
+    m.on_position(*position, 2.0, heading)
+    ack_step(m, m.start(0.0), 0.0)
+    assert m.state == "search"
+    return m
+
+
+def test_search_confirms_a_row_only_once_it_reaches_down_the_image() -> None:
+    m = searching()
+    far_ends = Guidance(0.0, 0.0, 0.5, support=0.3)  # only the far ends of the rows
+    for i in range(5):
+        m.on_frame(far_ends, 0.1 * (i + 1))
+    assert m.state == "search"
+    in_view = Guidance(0.0, 0.0, 0.5, support=0.7)
+    m.on_frame(in_view, 0.6)
+    m.on_frame(in_view, 0.7)
+    assert m.state == "follow"
+
+
+def test_search_ignores_a_row_nearer_the_neighbour_than_its_line() -> None:
+    m = searching()
+    neighbour = Guidance(0.5, 0.0, 0.5)  # 0.5 m off the line: past half a spacing
+    for i in range(5):
+        m.on_frame(neighbour, 0.1 * (i + 1))
+    assert m.state == "search"
+    m.on_position(0.3, 0.1, 2.0, 0.0)  # drifted 0.1 m right of the line: the row is left
+    m.on_frame(Guidance(-0.1, 0.0, 0.5), 0.6)
+    m.on_frame(Guidance(-0.1, 0.0, 0.5), 0.7)
+    assert m.state == "follow"
+
+
+def test_search_flies_along_its_line_and_back_onto_it() -> None:
+    m = searching(heading=0.0)
+    m.on_position(1.0, 0.2, 2.0, 3.0)  # 0.2 m right of the line, turned 3 deg right
+    sp = sends(m.on_frame(None, 0.1))[-1].args
+    assert sp["frame"] == "body"
+    assert sp["east_m_s"] < 0  # back left onto the line
+    assert sp["yaw_rate_deg_s"] < 0  # and the heading back to the line's
+    assert sp["north_m_s"] == pytest.approx(0.6, abs=0.05)  # on along it at search speed
+
+
+def test_low_support_in_follow_coasts_to_the_row_end() -> None:
+    m = searching()
+    m.on_frame(ROW, 0.1)
+    m.on_frame(ROW, 0.2)
+    assert m.state == "follow"
+    stub = Guidance(0.4, 10.0, 0.5, support=0.1)  # the row's last plants: steers nothing
+    t, north = 0.2, 0.0
+    for _ in range(12):
+        t += 0.1
+        north += 0.3
+        m.on_position(north, 0.0, 2.0, 0.0)
+        out = m.on_frame(stub, t)
+        if m.state == "follow":
+            sp = sends(out)[-1].args
+            assert (sp["east_m_s"], sp["yaw_rate_deg_s"]) == (0.0, 0.0)
+    assert m.state == "overshoot"
+    assert m.counters.rows_followed == 1
+
+
+def test_next_search_line_runs_through_the_shift_target_reversed() -> None:
+    m = searching()
+    t, north = 0.0, 0.0
+    for _ in range(20):  # follow a row 0.1 m right of the vehicle, heading north
+        t += 0.1
+        north += 0.2
+        m.on_position(north, 0.0, 2.0, 0.0)
+        m.on_frame(Guidance(0.1, 0.0, 0.5), t)
+    out, t = coast(m, t, 12)
+    out = ack_step(m, out, t)  # braked: shift to one spacing right of the row
+    shift = sends(out)[0]
+    assert shift.name == "set_position"
+    assert shift.args["east_m"] == pytest.approx(0.85, abs=1e-3)
+    out = ack_step(m, out, t)  # shifted
+    assert sends(out)[0].args["heading_deg"] == pytest.approx(180.0, abs=0.1)
+    m.on_position(north, 0.9, 2.0, 180.0)  # turned, 5 cm left of the target (east)
+    ack_step(m, out, t)
+    assert m.state == "search"
+    assert m._expected_offset() == pytest.approx(0.05, abs=1e-3)  # the line: to the right
