@@ -23,22 +23,20 @@ def test_demo_two_vehicles_meets_the_targets(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     result = run_uav("demo", "--vehicles", "2", "--speedup", "4", "--out", str(out),
                      timeout_s=600)  # fmt: skip
-    # Issue #6 is open: about one vehicle run in four settles on a neighbour row at a
-    # row start, so not every run completes every row (exit 1). What always holds is
-    # asserted; completion and coverage are in summary.json and the issue note.
-    assert result.returncode in (0, 1), result.stderr[-3000:]
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     assert [v["id"] for v in summary["vehicles"]] == ["1", "2"]
     for v in summary["vehicles"]:
-        assert v["mission_state"] == "done", v  # the mission ended landed, not held
-        assert v["rows_followed"] >= 4, v
+        assert v["completed"], v
+        assert v["mission_state"] == "done", v
+        assert v["rows_followed"] == 5, v
         assert v["cross_track_rms_m"] <= 0.10, v
+        assert len(v["row_coverage"]) == 5
+        assert v["row_coverage_min"] >= 0.90, v
         assert v["ndvi_mae"] <= 0.0055, v
         assert v["home_error_m"] <= 1.0, v
-        assert len(v["row_coverage"]) == 5
         assert v["acks"].get("rejected", 0) == 0
         assert v["acks"].get("failed", 0) == 0
-    assert (result.returncode == 0) == all(v["completed"] for v in summary["vehicles"])
     for name in ("flight.png", "ndvi.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
 
