@@ -17,9 +17,11 @@ and the row model's extension of them over bare soil is a guess, off by up to ha
 spacing: following it settles on the neighbour row. So the search does not steer on what
 it sees; it flies the *search line*, the next row's expected centre line (through the
 shift target, along the reversed heading; after take-off, straight ahead), held in
-position and heading, and it accepts only a row within half a spacing of that line. A search that travels ``search_distance_m`` without rows counts as a
-failed search; after ``max_failed_searches`` the field has ended and the mission flies
-RTL and is DONE once landed. ``rows`` (when known) ends the field after that many rows.
+position and heading, and it accepts only a row within half a spacing of that line.
+
+A search that travels ``search_distance_m`` without rows counts as a failed search; after
+``max_failed_searches`` the field has ended and the mission flies RTL and is DONE once
+landed. ``rows`` (when known) ends the field after that many rows.
 
 Safety: no frame for ``camera_timeout_s`` → HOLD; the mission resumes when frames come
 back, and flies RTL when they stay away for ``hold_timeout_s``. A step command that is
@@ -35,78 +37,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
-State = Literal[
-    "idle", "takeoff", "search", "follow", "overshoot", "shift", "turn", "hold", "rtl", "done"
+from agents import lines
+from agents.mission_types import (
+    STEP_STATES,
+    Counters,
+    Effect,
+    Guidance,
+    MissionConfig,
+    Send,
+    State,
+    StateChange,
+)
+
+__all__ = [
+    "STEP_STATES",
+    "Counters",
+    "CropRowMission",
+    "Effect",
+    "Guidance",
+    "MissionConfig",
+    "Send",
+    "State",
+    "StateChange",
 ]
-STEP_STATES = ("takeoff", "overshoot", "shift", "turn", "rtl")
-
-
-@dataclass(frozen=True)
-class MissionConfig:
-    takeoff_alt_m: float = 2.0
-    speed_m_s: float = 2.0
-    search_speed_m_s: float = 0.6
-    row_spacing_m: float = 0.75
-    rows: int | None = None  # stop after this many rows (None: until a search fails)
-    first_shift: Literal["right", "left"] = "right"
-    lateral_gain: float = 1.5  # (m/s) per m of offset
-    heading_gain: float = 1.5  # (deg/s) per deg of heading error
-    max_lateral_m_s: float = 0.8
-    max_yaw_rate_deg_s: float = 45.0
-    lost_row_m: float = 3.0  # row out of sight for this far: its end (longer than a gap
-    # or a stretch where the edge row is too faint to detect, ~2 m in the default field)
-    overshoot_m: float = 0.0  # the row is lost only once the camera's near edge passed its end
-    confirm_frames: int = 2
-    confirm_support: float = 0.6  # a row is found once it reaches this far down the image
-    follow_support: float = 0.3  # less of the row in view steers nothing (its end is near)
-    search_distance_m: float = 5.0
-    shift_tolerance_m: float = 0.08  # the next row must be under the camera's centre
-    altitude_gain: float = 1.0  # (m/s) per m of altitude error, holding takeoff_alt_m
-    max_failed_searches: int = 1
-    camera_timeout_s: float = 1.0
-    hold_timeout_s: float = 8.0
-    max_rejected: int = 5
-    setpoint_ttl_s: float = 0.5
-
-
-@dataclass(frozen=True)
-class Guidance:
-    """What the vision step saw: the followed row in the body frame (None: no row)."""
-
-    lateral_offset_m: float  # > 0: the row is to the right
-    heading_error_deg: float  # > 0: the row turns right
-    confidence: float = 1.0
-    support: float = 1.0  # share of the image height over which the row really shows
-
-
-@dataclass(frozen=True)
-class Send:
-    name: str
-    args: dict[str, Any]
-    tag: str  # the mission's own label for the ack that comes back
-    ttl_s: float | None = None
-
-
-@dataclass(frozen=True)
-class StateChange:
-    state: State
-    detail: str
-
-
-Effect = Send | StateChange
-
-
-@dataclass
-class Counters:
-    frames: int = 0
-    rows_found: int = 0
-    rows_followed: int = 0
-    failed_searches: int = 0
-    setpoints: int = 0
-    rejected: int = 0
-    holds: int = 0
 
 
 @dataclass
@@ -126,10 +81,10 @@ class CropRowMission:
     _heading: float | None = None
     _row_heading: float | None = None  # the heading while following the last row
     _last_seen: tuple[float, float] | None = None
-    _row_point: tuple[float, float] | None = None  # where the row was last in view
+    _row_point: lines.Point | None = None  # where the row was last in view
     _overrun_m: float = 0.0  # how far past that point the vehicle went before the turn
-    _shift_to: tuple[float, float] | None = None  # the shift's absolute target (north, east)
-    _line: tuple[float, float, float] | None = None  # the search line: north, east, heading
+    _shift_to: lines.Point | None = None  # the shift's absolute target (north, east)
+    _line: lines.Line | None = None  # the search line: north, east, heading
     _shift_sign: float = 1.0
     _hold_since: float | None = None
     _resume: State | None = None  # where a camera hold goes back to when frames return
@@ -261,12 +216,7 @@ class CropRowMission:
     def _expected_offset(self) -> float | None:
         """Where the searched row should be: the signed distance (m, > 0 right) from the
         vehicle to the line the search flies along (None before any position)."""
-        if self._line is None:
-            return None
-        n0, e0, heading = self._line
-        h = math.radians(heading)
-        n, e = self._position
-        return (n0 - n) * -math.sin(h) + (e0 - e) * math.cos(h)
+        return None if self._line is None else lines.offset_to(self._line, self._position)
 
     def _line_setpoint(self, speed: float) -> None:
         """Fly along the search line (the next row's expected centre line, from the shift
@@ -276,14 +226,10 @@ class CropRowMission:
         if self._line is None or self._heading is None:
             self._setpoint(speed, 0.0, 0.0)
             return
-        h = math.radians(self._line[2])
-        lateral = _clamp(c.lateral_gain * (self._expected_offset() or 0.0), c.max_lateral_m_s)
-        v_n = speed * math.cos(h) - lateral * math.sin(h)
-        v_e = speed * math.sin(h) + lateral * math.cos(h)
-        psi = math.radians(self._heading)
-        forward = v_n * math.cos(psi) + v_e * math.sin(psi)
-        right = -v_n * math.sin(psi) + v_e * math.cos(psi)
-        turn = (self._line[2] - self._heading + 180.0) % 360.0 - 180.0
+        back = c.lateral_gain * lines.offset_to(self._line, self._position)
+        v_n, v_e = lines.along(self._line, speed, _clamp(back, c.max_lateral_m_s))
+        forward, right = lines.to_body(v_n, v_e, self._heading)
+        turn = lines.wrap180(self._line[2] - self._heading)
         yaw_rate = _clamp(c.heading_gain * turn, c.max_yaw_rate_deg_s)
         self._setpoint(round(forward, 3), round(right, 3), round(yaw_rate, 2))
 
@@ -311,12 +257,7 @@ class CropRowMission:
         self._last_seen = self._position
         self._track_row_heading(g)
         if self._heading is not None:  # where the row itself was (NED), for the shift
-            h = math.radians(self._heading)
-            n, e = self._position
-            self._row_point = (
-                n - g.lateral_offset_m * math.sin(h),
-                e + g.lateral_offset_m * math.cos(h),
-            )
+            self._row_point = lines.ahead(self._position, self._heading, g.lateral_offset_m)
         right = _clamp(c.lateral_gain * g.lateral_offset_m, c.max_lateral_m_s)
         yaw_rate = _clamp(c.heading_gain * g.heading_error_deg, c.max_yaw_rate_deg_s)
         self._setpoint(c.speed_m_s, right, yaw_rate)
@@ -329,14 +270,8 @@ class CropRowMission:
         side = self._shift_sign * c.row_spacing_m
         if self._row_point is None or self._row_heading is None:
             return "move_by", {"right_m": side, "tolerance_m": c.shift_tolerance_m}
-        h = math.radians(self._row_heading)
-        along = (math.cos(h), math.sin(h))
-        rn, re_ = self._row_point
-        n, e = self._position
-        s = (n - rn) * along[0] + (e - re_) * along[1]
-        north = rn + s * along[0] - side * math.sin(h)
-        east = re_ + s * along[1] + side * math.cos(h)
-        self._shift_to = (north, east)
+        row = (*self._row_point, self._row_heading)
+        north, east = self._shift_to = lines.beside(row, self._position, side)
         return "set_position", {
             "north_m": round(north, 3),
             "east_m": round(east, 3),
@@ -354,7 +289,7 @@ class CropRowMission:
         if self._row_heading is None:
             self._row_heading = seen
             return
-        delta = (seen - self._row_heading + 180.0) % 360.0 - 180.0
+        delta = lines.wrap180(seen - self._row_heading)
         self._row_heading = (self._row_heading + 0.05 * delta) % 360.0
 
     def _step_done(self, now: float) -> None:
