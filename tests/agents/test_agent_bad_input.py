@@ -6,9 +6,8 @@ lands at home; the agent then exits with one clear line (status 1: aborted, not 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from itertools import count
-from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -22,15 +21,6 @@ from fabric.messages import AgentStatus, CameraFrame
 pytestmark = pytest.mark.integration
 CAM = keys.camera(VID, "test")  # the agent's camera: the sim's frames, relayed by the test
 HOLD_S = "3"
-
-
-@pytest.fixture
-def rig(router: str, tmp_path: Path) -> Iterator[Rig]:
-    r = Rig(router, tmp_path)
-    try:
-        yield r
-    finally:
-        r.close()
 
 
 def croprow(rig: Rig, source: str = f"zenoh:{CAM}") -> tuple[Proc, Watch, Watch]:

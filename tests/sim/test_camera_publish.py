@@ -128,9 +128,12 @@ def test_publisher_puts_both_cameras_of_every_vehicle() -> None:
     pub.on_tick(0.5)
     pub.on_tick(0.6)
     assert [k for k, _ in zs.puts] == [
-        f"uav/{v}/camera/{c}" for v in "ab" for c in ("rgb", "nir")
+        f"uav/{v}/camera/{c}" for v in "ab" for c in ("rgb", "red", "nir")
     ] * 2
+    red = decode(zs.puts[-2][1], CameraFrame)
+    assert (red.camera, red.encoding, len(red.data)) == ("red", "mono8", 320 * 240)
     msg = decode(zs.puts[-1][1], CameraFrame)
+    assert (red.seq, red.time_boot_s, red.pose) == (msg.seq, msg.time_boot_s, msg.pose)
     assert (msg.vehicle, msg.camera, msg.seq, msg.encoding) == ("b", "nir", 2, "bgr8")
     assert (msg.width, msg.height, len(msg.data)) == (320, 240, 320 * 240 * 3)
     assert msg.time_boot_s == pytest.approx(0.6)
@@ -138,7 +141,14 @@ def test_publisher_puts_both_cameras_of_every_vehicle() -> None:
     image = np.frombuffer(msg.data, np.uint8).reshape(240, 320, 3)
     truth = small_renderer().truth(View.of(msg.pose))
     assert ndvi.index_stats(image).mean == pytest.approx(truth.mean, abs=1e-12)
+    band = np.frombuffer(red.data, np.uint8).reshape(240, 320)
+    assert ndvi.ndvi_stats(image[:, :, 2], band).mean == pytest.approx(truth.mean, abs=1e-12)
     assert "2 frames" in pub.summary()
+    only = FakeSession()
+    CameraPublisher(only, cams[:1], hz=10.0, names=("nir",)).on_tick(0.5)  # type: ignore[arg-type]
+    assert [k for k, _ in only.puts] == ["uav/a/camera/nir"]
+    with pytest.raises(ValueError, match="cameras must be among"):
+        CameraPublisher(only, cams, hz=10.0, names=("thermal",))  # type: ignore[arg-type]
 
 
 def test_bad_camera_arguments_are_one_line() -> None:

@@ -1,11 +1,14 @@
-"""The simulator's cameras on the fabric: each vehicle's RGB and NoIR frames, in simulated time.
+"""The simulator's cameras on the fabric: each vehicle's RGB, NoIR and red frames, in sim time.
 
 Every ``1 / hz`` simulated seconds (``SimServer.every``, on the server's loop) each vehicle's
 true pose at that instant is turned into a ``fabric.messages.Pose`` (the camera's mount
 folded in), the frames are rendered from that message's values (so that whoever holds the
 message and the field can reproduce the view and its truth exactly, ``Renderer.truth``) and
 published as raw ``bgr8`` ``CameraFrame``s on ``uav/<id>/camera/rgb`` and
-``uav/<id>/camera/nir`` with ``time_boot_s``, the autopilot clock of the telemetry.
+``uav/<id>/camera/nir``, and the red band co-registered with the NoIR frame as ``mono8`` on
+``uav/<id>/camera/red``, all with the same ``seq``, pose and ``time_boot_s`` (the
+autopilot clock of the telemetry): an NDVI agent pairs NIR and red by that capture time.
+The red band goes out before the NoIR frame, so it is usually there when its pair comes.
 
 Rendering must never slow the simulation down: ``CameraSchedule`` lets frames take at most
 ``budget`` of the wall time (a frame that would exceed it is skipped and counted), and
@@ -32,7 +35,7 @@ from vehicles.sim.server import SimServer
 from vehicles.sim.vehicle import SimVehicle
 
 LOG = logging.getLogger(__name__)
-CAMERAS = ("rgb", "nir")
+CAMERAS = ("rgb", "red", "nir")  # published in this order
 DEFAULT_BUDGET = 0.5
 
 
@@ -133,16 +136,21 @@ class CameraPublisher:
         hz: float,
         budget: float = DEFAULT_BUDGET,
         wall: Callable[[], float] = time.monotonic,
+        names: tuple[str, ...] = CAMERAS,
     ) -> None:
         if not hz > 0:
             raise ValueError(f"camera rate must be > 0 Hz, got {hz}")
+        unknown = set(names) - set(CAMERAS)
+        if unknown or not names:
+            raise ValueError(f"cameras must be among {', '.join(CAMERAS)}, got {names}")
         self.session = session
         self.cameras = cameras
+        self.names = tuple(n for n in CAMERAS if n in names)
         self.schedule = CameraSchedule(1.0 / hz, budget)
         self._wall = wall
         for cam in cameras:
             keys.validate_id(cam.vehicle_id)
-            for name in CAMERAS:
+            for name in self.names:
                 cam.publishers[name] = session.declare_publisher(keys.camera(cam.vehicle_id, name))
 
     def attach(self, server: SimServer) -> None:
@@ -163,7 +171,9 @@ class CameraPublisher:
         cam.seq += 1
         frames = cam.renderer.render(View.of(pose), time_s=t_boot, seq=cam.seq)
         unix = time.time()
-        for name, image in (("rgb", frames.rgb), ("nir", frames.nir)):
+        images = {"rgb": frames.rgb, "red": frames.red, "nir": frames.nir}
+        for name in self.names:
+            image = images[name]
             msg = CameraFrame(
                 vehicle=cam.vehicle_id,
                 camera=name,
@@ -171,7 +181,7 @@ class CameraPublisher:
                 capture_s=unix,
                 width=image.shape[1],
                 height=image.shape[0],
-                encoding="bgr8",
+                encoding="bgr8" if image.ndim == 3 else "mono8",
                 data=image.tobytes(),
                 pose=pose,
                 time_boot_s=t_boot,

@@ -92,8 +92,16 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         metavar="HZ",
-        help="publish each vehicle's rgb and nir frames at HZ simulated (0: no camera; "
+        help="publish each vehicle's frames at HZ simulated (0: no camera; "
         "without --field the default field)",
+    )
+    cam.add_argument(
+        "--cameras",
+        type=_cameras,
+        default=("rgb", "red", "nir"),
+        metavar="NAME,...",
+        help="which of uav/<id>/camera/{rgb,red,nir} to publish (default all: the RGB "
+        "camera, the red band and the NoIR camera)",
     )
     cam.add_argument(
         "--ids",
@@ -110,6 +118,14 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     )
     session.add_arguments(p)
     p.set_defaults(func=run)
+
+
+def _cameras(text: str) -> tuple[str, ...]:
+    names = tuple(part.strip() for part in text.split(",") if part.strip())
+    known = ("rgb", "red", "nir")
+    if not names or any(n not in known for n in names):
+        raise argparse.ArgumentTypeError(f"cameras are among {','.join(known)}, not {text!r}")
+    return names
 
 
 def _ids(text: str) -> list[str]:
@@ -200,7 +216,7 @@ def _announce(args: argparse.Namespace, server: Any, vehicles: list[Any], ids: l
         urls = [f"tcp:{args.host}:{port}" for port in ports]
         print(f"vehicle {vehicle.sysid} sysid {vehicle.sysid} {' '.join(urls)}")
         if args.camera_hz:
-            cams = " ".join(keys.camera(vid, name) for name in ("rgb", "nir"))
+            cams = " ".join(keys.camera(vid, name) for name in args.cameras)
             print(f"camera {vehicle.sysid} {cams} at {args.camera_hz:g} Hz simulated")
         lines.append({"sysid": vehicle.sysid, "endpoints": urls})
     if args.port_file:
@@ -239,7 +255,7 @@ def _camera(
         zs = stack.enter_context(session.open_session(session.profile_from_args(args)))
     except FabricError as exc:
         raise SimError(str(exc)) from None
-    publisher = CameraPublisher(zs, cameras, args.camera_hz, args.camera_budget)
+    publisher = CameraPublisher(zs, cameras, args.camera_hz, args.camera_budget, names=args.cameras)
     stack.callback(publisher.close)
     return publisher
 

@@ -20,7 +20,9 @@ brightness ``n`` the texel would have (surface ``nir`` x shading x light), the i
 ``(R, G)`` near ``(n, n (1 - v) / (1 + v))`` that minimise ``|(R - G)/(R + G) - v|`` are
 looked up in a per-class table (``pair_table``); the worst such error over the used pairs is
 ``max_pair_error`` (about 1e-4). So on every texel GNDVI (R - G)/(R + G) and Infragram
-(R - B)/(R + B) both equal the class's value within ``max_pair_error``, whatever the light.
+(R - B)/(R + B) both equal the class's value within ``max_pair_error``, whatever the light;
+so does NDVI with a red band whose level is G (the renderer's ``red`` frame: one truth map,
+every index).
 Everything is deterministic from ``FieldSpec.seed``.
 """
 

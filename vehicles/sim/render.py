@@ -18,13 +18,21 @@ sampled bilinearly; the NoIR frame and the truth by nearest texel, so that every
 is one texel's pair and its index is that texel's true value (within
 ``FieldTexture.max_pair_error``, 0 for the default field). Pixels above the horizon are sky.
 
+The red band is a second camera co-registered with the NoIR one (a multispectral head:
+same pose, same capture, same pixels): its pixel is the visible level of the NoIR pixel's
+pair (the NoIR green channel, ``fieldtexture.pair_table``), so NDVI
+``(NIR - red)/(NIR + red)`` of the NoIR red channel and the red band equals the true index
+exactly as GNDVI of the NoIR frame does (one truth map serves both indices). It costs a
+channel copy, no warp.
+
 Truth of a frame (``Renderer.truth``)
 -------------------------------------
 The class map is warped with the same homography and interpolation as the NoIR frame, so
 pixel for pixel it names the texel the NoIR pixel came from; the class's index is the
 field's ``ndvi`` value. ``FootprintTruth.mean`` is the mean true index over every pixel of
 the frame: what ``agents.ndvi.index_stats(nir_frame, "gndvi")`` (or ``"infragram"``)
-computes on the frame, within ``max_pair_error`` (no NoIR pixel has a zero denominator).
+computes on the frame, within ``max_pair_error`` (no NoIR pixel has a zero denominator),
+and ``agents.ndvi.ndvi_stats(nir_frame[..., 2], red)`` alike.
 ``crop_mean`` / ``vegetation_mean`` restrict it to crop (or crop and weed) pixels, and
 ``mean_above(t)`` to pixels whose true index exceeds ``t`` (the agent's vegetation mask).
 """
@@ -90,11 +98,13 @@ class View:
 
 @dataclass(frozen=True, slots=True)
 class Rendered:
-    """One pair of frames: ``rgb`` and ``nir`` (H, W, 3) uint8 in OpenCV order (NoIR: the
-    red channel is near-infrared, green green, blue = green)."""
+    """The frames of one capture: ``rgb`` and ``nir`` (H, W, 3) uint8 in OpenCV order
+    (NoIR: the red channel is near-infrared, green green, blue = green), and ``red`` the
+    (H, W) uint8 red band co-registered with ``nir``."""
 
     rgb: U8
     nir: U8
+    red: U8
 
 
 @dataclass(frozen=True, slots=True)
@@ -258,8 +268,8 @@ class Renderer:
         return np.asarray(out, dtype=np.uint8)
 
     def render(self, view: View, time_s: float = 0.0, seq: int = 0) -> Rendered:
-        """The RGB and NoIR frames at ``view``; ``time_s`` drives the RGB light gain and
-        ``seq`` picks the RGB sensor noise (both deterministic)."""
+        """The RGB, NoIR and red-band frames at ``view``; ``time_s`` drives the RGB light
+        gain and ``seq`` picks the RGB sensor noise (both deterministic)."""
         h = self.homography(view)
         rgb = self._warp(self.texture.rgb, h, cv2.INTER_LINEAR, self._rgb_border)
         nir = self._warp(self.texture.nir, h, cv2.INTER_NEAREST, self._nir_border)
@@ -273,7 +283,9 @@ class Renderer:
         if self._noise:
             noise = self._noise[seq % len(self._noise)]
             rgb = np.asarray(cv2.add(rgb, noise, dtype=cv2.CV_8U), np.uint8)
-        return Rendered(rgb=rgb, nir=nir)
+        # the pair's visible level: the NoIR green channel, sky and border included
+        red = np.ascontiguousarray(nir[:, :, 1])
+        return Rendered(rgb=rgb, nir=nir, red=red)
 
     def classes(self, view: View) -> U8:
         """(H, W) uint8 class of every pixel (``FieldTexture.class_names``), texel for
