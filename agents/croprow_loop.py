@@ -72,6 +72,7 @@ class CropRowLoop:
             report = self.camera.poll(now)
             if report is not None:
                 self.rt.publish_state(report.state, report.detail, report.counters, topic="camera")
+                self.mission.on_camera(report.detail if report.state == "bad" else None)
             self._inputs(now)
             if frame is not None:
                 self._perform(self.mission.on_frame(self._guidance(frame), now))

@@ -23,11 +23,12 @@ A search that travels ``search_distance_m`` without rows counts as a failed sear
 ``max_failed_searches`` the field has ended and the mission flies RTL and is DONE once
 landed. ``rows`` (when known) ends the field after that many rows.
 
-Safety: no frame for ``camera_timeout_s`` → HOLD; the mission resumes when frames come
-back, and flies RTL when they stay away for ``hold_timeout_s``. A step command that is
-rejected or fails → HOLD then RTL; ``max_rejected`` guidance setpoints refused in a row
-→ the same. The vehicle agent disappearing → HOLD (nothing can be sent) until it returns,
-then RTL.
+Safety: no usable frame for ``camera_timeout_s`` → HOLD (with the camera's own reason,
+``on_camera``); the mission resumes when frames come back, and flies RTL when they stay
+away for ``hold_timeout_s`` (a refused RTL is asked again after another hold). A step
+command that is rejected or fails → HOLD then RTL; ``max_rejected`` guidance setpoints
+refused in a row → the same. The vehicle agent disappearing → HOLD (nothing can be sent)
+until it returns, then RTL.
 
 Inputs carry ``now`` (monotonic seconds); outputs are :class:`Send` and
 :class:`StateChange` effects. No IO, no clock.
@@ -87,6 +88,7 @@ class CropRowMission:
     _line: lines.Line | None = None  # the search line: north, east, heading
     _shift_sign: float = 1.0
     _hold_since: float | None = None
+    _camera_fault: str | None = None
     _resume: State | None = None  # where a camera hold goes back to when frames return
     _rejected_run: int = 0
     _vehicle_online: bool = True
@@ -139,6 +141,11 @@ class CropRowMission:
             self._set("done", "landed after the mission")
         return self._drain()
 
+    def on_camera(self, fault: str | None) -> None:
+        """Why the camera delivers no usable frame (bad frames, say), or None when it does:
+        the reason a camera hold gives."""
+        self._camera_fault = fault
+
     def on_vehicle(self, online: bool, now: float) -> list[Effect]:
         """The vehicle agent's liveliness changed."""
         self._vehicle_online = online
@@ -156,8 +163,9 @@ class CropRowMission:
             self._pending = ""
             if status == "done":
                 self._step_done(now)
-            elif self.state == "rtl":
-                self._set("hold", f"RTL {status}: {detail}")  # nothing safer left to ask
+            elif self.state == "rtl":  # nothing safer left to ask: ask again after a hold
+                self._hold_since = now
+                self._set("hold", f"RTL {status}: {detail}")
             else:
                 self._hold(now, f"{self.state} {status}: {detail}")
         return self._drain()
@@ -167,9 +175,9 @@ class CropRowMission:
             self._last_frame is not None and now - self._last_frame > self.config.camera_timeout_s
         )
         if self.state in ("search", "follow") and quiet:
-            self._hold(
-                now, f"no camera frame for {self.config.camera_timeout_s:g} s", resumable=True
-            )
+            why = f"no usable camera frame for {self.config.camera_timeout_s:g} s"
+            self._hold(now, f"{why}: {self._camera_fault}" if self._camera_fault else why,
+                       resumable=True)  # fmt: skip
         held = self._hold_since is not None and now - self._hold_since > self.config.hold_timeout_s
         if self.state == "hold" and held and self._vehicle_online and not self._pending:
             self._rtl(f"held for {self.config.hold_timeout_s:g} s without recovering")

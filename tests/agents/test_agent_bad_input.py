@@ -68,7 +68,7 @@ def test_camera_that_stops_delivering(rig: Rig) -> None:
     relay, agent, state, camera = relayed_flight(rig)
     relay.mode = "stop"
     hold = state.wait(lambda s: s.state == "hold", 20, "hold")
-    assert hold.detail == "no camera frame for 1 s"
+    assert hold.detail == "no usable camera frame for 1 s"
     silent = camera.wait(lambda s: s.state == "silent", 10, "camera silent")
     assert silent.detail.startswith("no frame for")
     safe_end(rig, agent, state, hold)
@@ -105,7 +105,8 @@ def test_frames_of_the_wrong_size_or_type(rig: Rig) -> None:
     bad = camera.wait(lambda s: s.state == "bad", 10, "camera bad")
     assert "bad frames so far" in bad.detail
     hold = state.wait(lambda s: s.state == "hold", 20, "hold")
-    assert hold.detail == "no camera frame for 1 s"  # to the mission, bad frames are none
+    assert hold.detail.startswith("no usable camera frame for 1 s: "), hold
+    assert "bad frames so far" in hold.detail, hold  # the camera's own reason
     safe_end(rig, agent, state, hold)
     reasons = "\n".join(agent.lines)
     for why in ("needs 230400 bytes, got 1000", "the JPEG does not decode",

@@ -243,3 +243,32 @@ def test_next_search_line_runs_through_the_shift_target_reversed() -> None:
     ack_step(m, out, t)
     assert m.state == "search"
     assert m._expected_offset() == pytest.approx(0.05, abs=1e-3)  # the line: to the right
+
+
+def test_camera_hold_gives_the_cameras_reason() -> None:
+    m = searching()
+    m.on_camera("3 bad frames so far, last: the JPEG does not decode")
+    out = m.tick(1.5)
+    assert states(out) == ["hold"]
+    assert m.state == "hold"
+    detail = next(e.detail for e in out if isinstance(e, StateChange))
+    assert (
+        detail
+        == "no usable camera frame for 1 s: 3 bad frames so far, last: the JPEG does not decode"
+    )
+
+
+def test_refused_rtl_is_asked_again_after_a_hold_not_at_once() -> None:
+    m = CropRowMission(MissionConfig(hold_timeout_s=5.0))
+    ack_step(m, m.start(0.0), 0.0)
+    m.on_frame(ROW, 0.1)
+    out = m.tick(1.5)  # camera silent: hold
+    out = m.tick(7.0)  # held too long: RTL
+    rtl = sends(out)[-1]
+    assert rtl.name == "rtl"
+    m.on_ack(rtl.tag, "rejected", "motion control is held by operator", 7.1)
+    assert m.state == "hold"
+    assert sends(m.tick(7.2)) == []  # no retry storm
+    assert sends(m.tick(11.0)) == []
+    again = sends(m.tick(12.2))
+    assert [s.name for s in again] == ["rtl"]
