@@ -4,7 +4,10 @@ A :class:`VehicleEndpoint` subscribes to ``uav/<id>/cmd/*`` (fleet puts on
 ``uav/*/cmd/<name>`` match it too), declares the vehicle's liveliness token, answers
 state queries and publishes acks and telemetry. It knows nothing of MAVLink: the vehicle
 agent (and the test responders) give it callbacks. The command callback runs on a zenoh
-thread and must only hand the command over (e.g. to a queue).
+thread and must return quickly: by default a thread zenoh-python keeps for the
+subscriber; with ``direct=True`` zenoh's network thread itself, which saves a thread
+switch per command but holds up whatever arrives behind it, so such a callback must
+neither block nor call zenoh (hand puts over to another thread).
 """
 
 from __future__ import annotations
@@ -27,6 +30,14 @@ StateProvider = Callable[[], VehicleState]
 MAX_ACK_PUBLISHERS = 256  # sources answered through a cached publisher; older ones re-made
 
 
+def delivery(
+    callback: Callable[[zenoh.Sample], None], *, direct: bool
+) -> zenoh.handlers.Callback[zenoh.Sample]:
+    """A subscriber's handler: ``callback`` on zenoh's network thread (``direct``) or on
+    the Python thread zenoh-python keeps for it (its default)."""
+    return zenoh.handlers.Callback(callback, indirect=not direct)
+
+
 def stamp_of(sample_ts: zenoh.Timestamp | None) -> float:
     """Unix seconds of a zenoh timestamp (0.0 when the sample had none)."""
     return sample_ts.get_time().timestamp() if sample_ts is not None else 0.0
@@ -43,9 +54,11 @@ class VehicleEndpoint:
         state: StateProvider,
         *,
         sequence: bool = False,
+        direct: bool = False,
     ) -> None:
         """``sequence``: attach a per-topic counter (8 bytes, little-endian) to every
-        telemetry sample, so that benchmarks can count the lost ones."""
+        telemetry sample, so that benchmarks can count the lost ones. ``direct``: run
+        ``on_command`` on zenoh's network thread (see the module's docstring)."""
         self.session = session
         self.vehicle = keys.validate_id(vehicle)
         self._on_command = on_command
@@ -54,7 +67,9 @@ class VehicleEndpoint:
         self._ack_publishers: dict[str, zenoh.Publisher] = {}  # by source
         self._sequence: dict[str, int] | None = {} if sequence else None
         self._entities: list[Any] = [
-            session.declare_subscriber(keys.cmd_subscription(vehicle), self._on_sample),
+            session.declare_subscriber(
+                keys.cmd_subscription(vehicle), delivery(self._on_sample, direct=direct)
+            ),
             session.declare_queryable(keys.state(vehicle), self._on_query),
             discovery.declare_vehicle(session, vehicle),
         ]

@@ -46,24 +46,28 @@ INTERNAL_SOURCE = "vehicle"
 INTERNAL_PRIORITY = 1_000  # above any network priority (0..255)
 
 
-@dataclass(frozen=True)
+# Effects are plain slotted records: built several times per command, and a frozen
+# dataclass costs four times as much to build (object.__setattr__ per field).
+
+
+@dataclass(slots=True)
 class MavOut:
     msg: Any
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class AckPublish:
     ack: Ack
     encoding: messages.Encoding
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class TelemetryOut:
     topic: str
     sample: messages.Telemetry
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Executed:
     """A command's handler wrote its first MAVLink message (for latency tracing)."""
 
@@ -95,6 +99,7 @@ class VehicleCore:
         self._rtl_at: float | None = None
         self._lost_source = ""
         self._setpoint_at: dict[str, float] = {}
+        self._model_version = 0  # counts the model's updates: a safety check stays valid
 
     # --- commands ----------------------------------------------------------------------
 
@@ -173,7 +178,9 @@ class VehicleCore:
             age = max(0.0, wall - cmd.issued_at) if cmd.issued_at is not None else 0.0
             expires = now + cmd.ttl_s - age
         priority = self._priority(cmd.source, cmd.priority, spec.kind != "plain", now)
-        meta = {} if cmd.id else {"auto_id": True}
+        meta: dict[str, Any] = {"checked": self._model_version}
+        if not cmd.id:
+            meta["auto_id"] = True
         return Request(ident[1], cmd.source, name, args, priority, spec.kind,
                        decoded.encoding, now, expires, meta)  # fmt: skip
 
@@ -232,7 +239,8 @@ class VehicleCore:
     def _start(self, req: Request, now: float) -> None:
         spec = self.registry.get(req.name)
         assert spec is not None
-        if reason := safety.check(req.args, self.model, self.config.safety):
+        recheck = req.meta.get("checked") != self._model_version
+        if recheck and (reason := safety.check(req.args, self.model, self.config.safety)):
             # checked on admission against where the copter was then; it may have moved
             # or turned since (queued behind other commands)
             self._apply(self.executor.finish(req.source, req.id, False, reason, None, now), now)
@@ -262,6 +270,8 @@ class VehicleCore:
             )
 
     def _poll_flows(self, now: float, msg: Any = None) -> None:
+        if not self.flows:
+            return
         for key, runner in list(self.flows.items()):
             req = self.executor.running.get(key[0])
             if req is None or req.id != key[1] or self.flows.get(key) is not runner:
@@ -282,6 +292,7 @@ class VehicleCore:
                 continue
             was_up = self.model.link_up
             self.model.apply(msg, now)
+            self._model_version += 1
             if msg.get_type() == "HEARTBEAT":
                 self.model.check_link(now)
                 if not was_up:
@@ -301,6 +312,7 @@ class VehicleCore:
     def handle_link_down(self, now: float) -> list[Effect]:
         """The transport itself failed (socket closed, serial unplugged)."""
         self.model.heartbeat_at = self.model.heard_at = None
+        self._model_version += 1
         return self.tick(now)
 
     # --- timers ------------------------------------------------------------------------
@@ -397,15 +409,17 @@ class VehicleCore:
                 self._out += [TelemetryOut("position", self.model.position()),
                               TelemetryOut("attitude", self.model.attitude()),
                               TelemetryOut("velocity", self.model.velocity())]  # fmt: skip
-        status = self.status()
-        key = (status.mode, status.armed, status.link, status.landed, status.controller)
+        m = self.model
+        holder = self.executor.holder(now)
+        # what a status sample is published early for; the sample itself is built only then
+        key = (m.custom_mode, m.armed, m.link_up, m.landed, holder.source if holder else "")
         if now >= self._next_slow or key != self._last_status:
             period = 1.0 / self.config.rates.slow_hz
             self._next_slow = (
                 _next_slot(self._next_slow, period, now) if now >= self._next_slow else now + period
             )
             self._last_status = key
-            self._out.append(TelemetryOut("status", status))
+            self._out.append(TelemetryOut("status", self.status()))
             if self.model.link_up:
                 self._out += [TelemetryOut("battery", self.model.battery()),
                               TelemetryOut("gps", self.model.gps()),

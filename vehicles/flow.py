@@ -158,8 +158,11 @@ class FlowRunner:
             self.outcome = Outcome(False, detail)
 
     def on_message(self, msg: Any, now: float) -> None:
-        if self.outcome is not None or self._step is None:
+        step = self._step
+        if self.outcome is not None or step is None or isinstance(step, Sleep):
             return
+        if isinstance(step, Cmd) and msg.get_type() != "COMMAND_ACK":
+            return  # the common case, every telemetry message while a command waits
         self._guarded(lambda: self._on_message(msg, now))
 
     def _on_message(self, msg: Any, now: float) -> None:

@@ -10,7 +10,11 @@ Endpoints, as the vehicle agent's ``--autopilot`` takes them (mavutil's spelling
 
 A :class:`Transport` is non-blocking: ``fileno()`` for ``select``, ``read()`` returns
 what is there (``b""`` when nothing) and raises :class:`LinkClosedError` when the other end
-went away; ``write()`` sends all or raises :class:`LinkClosedError`.
+went away. ``write()`` never blocks: one system call hands the bytes to the kernel (all of
+them, as a rule: a MAVLink frame is tens of bytes), and what the link does not take at
+once (a full serial or socket buffer) is kept, in order, for ``flush()`` when ``select``
+finds the link writable again (``pending`` says how much); more than
+``MAX_PENDING_BYTES`` waiting, or any error, is :class:`LinkClosedError`.
 """
 
 from __future__ import annotations
@@ -18,12 +22,14 @@ from __future__ import annotations
 import os
 import socket
 import termios
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
 BAUDS = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400,
                                                 460800, 500000, 921600, 1500000)
          if hasattr(termios, f"B{b}")}  # fmt: skip
+MAX_PENDING_BYTES = 64 * 1024  # 11 s of a 57600-baud radio: a link that far behind is dead
 
 
 class LinkError(Exception):
@@ -61,10 +67,71 @@ class Transport(Protocol):
     def fileno(self) -> int: ...
     def read(self) -> bytes: ...
     def write(self, data: bytes) -> None: ...
+    def flush(self) -> None: ...
+    @property
+    def pending(self) -> int: ...
     def close(self) -> None: ...
 
 
-class TcpTransport:
+class _Outgoing:
+    """The write side of a non-blocking stream: one ``send`` call per write when the
+    link takes it all; otherwise the rest waits here, in order, for ``flush``."""
+
+    def __init__(self, send: Callable[[bytes | bytearray], int]) -> None:
+        self._send = send
+        self._rest = bytearray()
+
+    def write(self, data: bytes) -> None:
+        if self._rest:
+            self._keep(data)
+            self.flush()
+            return
+        sent = self._attempt(data)
+        if sent < len(data):
+            self._keep(data[sent:])
+
+    def flush(self) -> None:
+        while self._rest:
+            sent = self._attempt(self._rest)
+            if not sent:
+                return
+            del self._rest[:sent]
+
+    def _attempt(self, data: bytes | bytearray) -> int:
+        try:
+            return self._send(data)
+        except BlockingIOError:
+            return 0
+        except OSError as exc:
+            raise LinkClosedError(str(exc)) from None
+
+    def _keep(self, data: bytes) -> None:
+        if len(self._rest) + len(data) > MAX_PENDING_BYTES:
+            raise LinkClosedError(f"more than {MAX_PENDING_BYTES} bytes the link did not take")
+        self._rest += data
+
+    @property
+    def pending(self) -> int:
+        return len(self._rest)
+
+
+class _Stream:
+    """What the stream transports share: their writes go through an :class:`_Outgoing`."""
+
+    _out: _Outgoing
+
+    def write(self, data: bytes) -> None:
+        self._out.write(data)
+
+    def flush(self) -> None:
+        self._out.flush()
+
+    @property
+    def pending(self) -> int:
+        return self._out.pending
+
+
+class TcpTransport(_Stream):
     def __init__(self, ep: Endpoint, timeout_s: float = 3.0) -> None:
         try:
             self.sock = socket.create_connection((ep.host, ep.port), timeout=timeout_s)
@@ -72,6 +139,7 @@ class TcpTransport:
             raise LinkError(f"cannot connect to {ep}: {exc}") from None
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock.setblocking(False)
+        self._out = _Outgoing(self.sock.send)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -86,15 +154,6 @@ class TcpTransport:
         if not data:
             raise LinkClosedError("connection closed by the autopilot")
         return data
-
-    def write(self, data: bytes) -> None:
-        try:
-            self.sock.setblocking(True)
-            self.sock.sendall(data)
-        except OSError as exc:
-            raise LinkClosedError(str(exc)) from None
-        finally:
-            self.sock.setblocking(False)
 
     def close(self) -> None:
         self.sock.close()
@@ -133,14 +192,23 @@ class UdpTransport:
             return  # nobody has spoken to us yet
         try:
             self.sock.sendto(data, self.peer)
+        except BlockingIOError:
+            pass  # a datagram the socket has no room for is lost, as on the radio
         except OSError as exc:
             raise LinkClosedError(str(exc)) from None
+
+    def flush(self) -> None:
+        """Datagrams are sent whole or not at all: nothing ever waits."""
+
+    @property
+    def pending(self) -> int:
+        return 0
 
     def close(self) -> None:
         self.sock.close()
 
 
-class SerialTransport:
+class SerialTransport(_Stream):
     def __init__(self, ep: Endpoint) -> None:
         try:
             self.fd = os.open(ep.host, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
@@ -158,6 +226,7 @@ class SerialTransport:
         except termios.error as exc:
             os.close(self.fd)
             raise LinkError(f"{ep.host} is not a serial port: {exc}") from None
+        self._out = _Outgoing(lambda data: os.write(self.fd, data))
 
     def fileno(self) -> int:
         return self.fd
@@ -167,16 +236,6 @@ class SerialTransport:
             return os.read(self.fd, 4096)
         except BlockingIOError:
             return b""
-        except OSError as exc:
-            raise LinkClosedError(str(exc)) from None
-
-    def write(self, data: bytes) -> None:
-        view = memoryview(data)
-        try:
-            while view:
-                view = view[os.write(self.fd, view) :]
-        except BlockingIOError:
-            raise LinkClosedError("serial port write buffer full") from None
         except OSError as exc:
             raise LinkClosedError(str(exc)) from None
 

@@ -18,6 +18,7 @@ pymavlink so a dialect update cannot silently change them.
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 from typing import Any, TypeAlias
@@ -35,6 +36,8 @@ _CRC_LEN = 2
 _SIGNATURE_LEN = 13
 _IFLAG_SIGNED = 0x01
 _DECODE_ERRORS = (_dialect.MAVError, ValueError, IndexError, TypeError, OverflowError)
+_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: STX, len, flags, flags, seq, ids, msgid
+_CRC = struct.Struct("<H")
 
 
 class MsgId(IntEnum):
@@ -367,17 +370,76 @@ class CodecStats:
     unknown_messages: int = 0
 
 
-_classes: dict[str, Any] = {}
+@dataclass(frozen=True)
+class _Layout:
+    """What building one message class takes, worked out once per class."""
+
+    cls: Any
+    zeros: tuple[Any, ...]  # every field's zero, in the constructor's order
+    index: dict[str, int]  # field name -> constructor position
+    chars: frozenset[str]  # char[] fields (a str is encoded to bytes)
+    arrays: tuple[int, ...]  # positions of array fields (each message gets its own list)
 
 
-def _message_class(name: str) -> Any:
-    cls = _classes.get(name)
-    if cls is None:
+_layouts: dict[str, _Layout] = {}
+
+
+def _layout(name: str) -> _Layout:
+    layout = _layouts.get(name)
+    if layout is None:
         cls = getattr(_dialect, f"MAVLink_{name.lower()}_message", None)
         if cls is None:
             raise KeyError(f"no MAVLink message named {name!r} in the ardupilotmega dialect")
-        _classes[name] = cls
-    return cls
+        lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        pairs = list(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        zeros = tuple(_zero(ftype, lengths[field]) for field, ftype in pairs)
+        layout = _Layout(
+            cls,
+            zeros,
+            {field: i for i, (field, _) in enumerate(pairs)},
+            frozenset(field for field, ftype in pairs if ftype == "char"),
+            tuple(i for i, zero in enumerate(zeros) if isinstance(zero, list)),
+        )
+        _layouts[name] = layout
+    return layout
+
+
+def _message_class(name: str) -> Any:
+    return _layout(name).cls
+
+
+@dataclass(frozen=True)
+class _Packer:
+    """How to frame one message class without pymavlink's per-message objects."""
+
+    payload: Any  # struct.Struct of the payload, wire order
+    fields: tuple[str, ...]  # attribute names in wire order
+    msgid: int
+    crc_extra: bytes
+
+
+_packers: dict[type, _Packer | None] = {}
+_MISSING: Any = object()
+
+
+def _packer(cls: Any) -> _Packer | None:
+    """The fast framing of ``cls``; None for classes with array or char fields, which
+    pymavlink packs its own way (element by element, raw text attributes)."""
+    if cls not in _packers:
+        plain = not any(cls.array_lengths) and "char" not in cls.fieldtypes
+        _packers[cls] = _Packer(cls.unpacker, tuple(cls.ordered_fieldnames), int(cls.id),
+                                bytes((cls.crc_extra,))) if plain else None  # fmt: skip
+    return _packers[cls]
+
+
+_MCRF4XX = getattr(_dialect, "mcrf4xx", None)  # pymavlink's fastcrc, when installed
+
+
+def _crc(data: bytes) -> int:
+    """CRC-16/MCRF4XX as MAVLink uses it: pymavlink's own choice of implementation."""
+    if _MCRF4XX is not None:
+        return int(_MCRF4XX(data, 0xFFFF))
+    return int(_dialect.x25crc(data).crc)
 
 
 def _zero(field_type: str, length: int) -> Any:
@@ -387,26 +449,27 @@ def _zero(field_type: str, length: int) -> Any:
     return [scalar] * length if length else scalar
 
 
-def message(name: str, **fields: Any) -> Message:
+def message(name: str, /, **fields: Any) -> Message:
     """Build the message ``name`` (e.g. ``"COMMAND_LONG"``); fields left out are zero.
 
     Raises KeyError for an unknown name and TypeError for an unknown field: both are
     programming errors, not network input.
     """
-    cls = _message_class(name.upper())
-    unknown = set(fields) - set(cls.fieldnames)
-    if unknown:
-        raise TypeError(f"{name} has no field(s) {sorted(unknown)}")
-    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
-    args = []
-    for field, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
-        value = fields.get(field)
+    layout = _layouts.get(name) or _layout(name.upper())
+    args = list(layout.zeros)
+    index = layout.index
+    for field, value in fields.items():
+        i = index.get(field)
+        if i is None:
+            unknown = sorted(set(fields) - set(index))
+            raise TypeError(f"{name} has no field(s) {unknown}")
         if value is None:
-            value = _zero(ftype, lengths[field])
-        elif ftype == "char" and isinstance(value, str):
-            value = value.encode("utf-8")
-        args.append(value)
-    return cls(*args)
+            continue  # zero, as if left out
+        args[i] = value.encode() if field in layout.chars and isinstance(value, str) else value
+    for i in layout.arrays:
+        if args[i] is layout.zeros[i]:
+            args[i] = list(args[i])  # a fresh array per message: callers may fill it in
+    return layout.cls(*args)
 
 
 def message_id(name: str) -> int:
@@ -469,12 +532,30 @@ class Codec:
         return int(self._mav.srcComponent)
 
     def encode(self, msg: Message) -> bytes:
-        """Serialise ``msg`` as a MAVLink 2 frame with this link's ids and next sequence."""
-        frame: bytes = msg.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
+        """Serialise ``msg`` as a MAVLink 2 frame with this link's ids and next sequence.
+
+        The same bytes as pymavlink's ``msg.pack`` (a test pins that), framed here for
+        messages without arrays: pymavlink builds a header object, a bytearray and two
+        struct calls per message, a few microseconds on every command.
+        """
+        mav = self._mav
+        packer = _packers.get(type(msg), _MISSING)
+        if packer is _MISSING:
+            packer = _packer(type(msg))
+        if packer is None:
+            frame: bytes = msg.pack(mav)
+        else:
+            payload = packer.payload.pack(*[getattr(msg, f) for f in packer.fields])
+            payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trims trailing zeros
+            msgid = packer.msgid
+            head = _HEADER.pack(_STX_V2, len(payload), 0, 0, mav.seq, mav.srcSystem,
+                                mav.srcComponent, msgid & 0xFFFF, msgid >> 16)  # fmt: skip
+            body = head + payload
+            frame = body + _CRC.pack(_crc(body[1:] + packer.crc_extra))
+        mav.seq = (mav.seq + 1) % 256
         return frame
 
-    def pack(self, name: str, **fields: Any) -> bytes:
+    def pack(self, name: str, /, **fields: Any) -> bytes:
         """Shorthand for ``encode(message(name, **fields))``."""
         return self.encode(message(name, **fields))
 
