@@ -33,6 +33,12 @@ def add_parser(sub: Any) -> None:
     parser.add_argument("--alt", type=float, default=2.0, help="flight altitude, m")
     parser.add_argument("--spacing", type=float, default=0.75, help="row spacing, m")
     parser.add_argument("--rows", type=int, help="rows in the field (default: until none)")
+    parser.add_argument(
+        "--row-heading",
+        type=float,
+        help="the rows' heading, deg from north: turn to it after take-off (default: the "
+        "vehicle faces along the rows already, as the thesis placed it)",
+    )
     parser.add_argument("--first-shift", choices=("right", "left"), default="right")
     parser.add_argument("--fov", type=float, default=64.0, help="vertical field of view, deg")
     parser.add_argument("--tilt", type=float, default=15.0, help="camera tilt from nadir, deg")

@@ -44,6 +44,7 @@ class CropRowLoop:
                 row_spacing_m=args.spacing,
                 rows=args.rows,
                 first_shift=args.first_shift,
+                row_heading_deg=args.row_heading,
                 camera_timeout_s=args.camera_timeout,
                 hold_timeout_s=args.hold_timeout,
             )

@@ -156,6 +156,8 @@ class DemoRun:
                 str(rows.get("count", 4)),
                 "--spacing",
                 str(rows.get("spacing_m", 0.75)),
+                "--row-heading",
+                str(rows.get("heading_deg", 0.0)),
             )
 
     # --- watching ----------------------------------------------------------------------

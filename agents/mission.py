@@ -89,6 +89,8 @@ class CropRowMission:
     _shift_sign: float = 1.0
     _hold_since: float | None = None
     _camera_fault: str | None = None
+    _gate: bool = True  # the search accepts only a row near its line
+    _first_turn: bool = False  # turning to the rows' heading after take-off
     _resume: State | None = None  # where a camera hold goes back to when frames return
     _rejected_run: int = 0
     _vehicle_online: bool = True
@@ -192,6 +194,7 @@ class CropRowMission:
             g = None  # only the far ends of the rows: a guess that may be the neighbour row
         off_line = (
             g is not None
+            and self._gate
             and expected is not None
             and abs(g.lateral_offset_m - expected) > c.row_spacing_m / 2.0
         )
@@ -263,23 +266,28 @@ class CropRowMission:
             return
         self._row_lost_at = None
         self._last_seen = self._position
-        self._track_row_heading(g)
-        if self._heading is not None:  # where the row itself was (NED), for the shift
+        # where the row itself is (NED), for the shift: from frames that show it well (the
+        # last stubs of a row give a line fitted to a few points, off by decimetres)
+        if self._heading is not None and g.support >= c.confirm_support:
+            self._track_row_heading(g)
             self._row_point = lines.ahead(self._position, self._heading, g.lateral_offset_m)
         right = _clamp(c.lateral_gain * g.lateral_offset_m, c.max_lateral_m_s)
         yaw_rate = _clamp(c.heading_gain * g.heading_error_deg, c.max_yaw_rate_deg_s)
         self._setpoint(c.speed_m_s, right, yaw_rate)
 
     def _shift_target(self) -> tuple[str, dict[str, Any]]:
-        """One spacing beside the row just followed, abeam of where the vehicle stopped:
-        an absolute target, so a drift while coasting past the row end does not carry
-        over to the next row (``move_by`` from here when the row was never located)."""
+        """One spacing beside the row just followed, abeam of where it was last seen (its
+        end): an absolute target, so neither a drift while coasting past the row end nor the
+        error of the row's averaged heading over the overrun (decimetres at 5 m/s on a
+        bowed row) carries over to the next row; the line is the one of the frames that
+        showed the row well (``move_by`` from here when the row was never located)."""
         c = self.config
         side = self._shift_sign * c.row_spacing_m
         if self._row_point is None or self._row_heading is None:
             return "move_by", {"right_m": side, "tolerance_m": c.shift_tolerance_m}
         row = (*self._row_point, self._row_heading)
-        north, east = self._shift_to = lines.beside(row, self._position, side)
+        end = self._last_seen or self._position
+        north, east = self._shift_to = lines.beside(row, end, side)
         return "set_position", {
             "north_m": round(north, 3),
             "east_m": round(east, 3),
@@ -302,8 +310,12 @@ class CropRowMission:
 
     def _step_done(self, now: float) -> None:
         c = self.config
-        if self.state == "takeoff":
-            self._begin_search("took off: looking for rows", None)
+        if self.state == "takeoff" and c.row_heading_deg is not None:
+            self._first_turn = True
+            yaw = {"heading_deg": c.row_heading_deg % 360.0, "relative": False, "rate_deg_s": 60.0}
+            self._step("turn", "set_yaw", yaw, f"turning to the rows' {c.row_heading_deg:g} deg")
+        elif self.state == "takeoff":
+            self._begin_search("took off: looking for rows", None, gate=False)
         elif self.state == "overshoot":
             if c.rows is not None and self.counters.rows_followed >= c.rows:
                 self._rtl(f"all {c.rows} rows followed")
@@ -325,6 +337,9 @@ class CropRowMission:
             else:
                 yaw = {"heading_deg": 180.0, "relative": True, "rate_deg_s": 60.0}
             self._step("turn", "set_yaw", yaw, "turning 180 deg")
+        elif self.state == "turn" and self._first_turn:
+            self._first_turn = False
+            self._begin_search("facing the rows: looking for rows", c.row_heading_deg, gate=False)
         elif self.state == "turn":
             self._shift_sign = -self._shift_sign
             heading = None if self._row_heading is None else (self._row_heading + 180.0) % 360.0
@@ -333,11 +348,18 @@ class CropRowMission:
             self._set("done", "landed after the mission")
 
     def _begin_search(
-        self, detail: str, heading: float | None, point: tuple[float, float] | None = None
+        self,
+        detail: str,
+        heading: float | None,
+        point: lines.Point | None = None,
+        *,
+        gate: bool = True,
     ) -> None:
         """Search along the line through ``point`` (default here) at ``heading`` (default
-        the vehicle's own)."""
+        the vehicle's own). ``gate``: accept only a row near that line (not for the first
+        row, whose place beside the vehicle is not known)."""
         heading = self._heading if heading is None else heading
+        self._gate = gate
         n, e = point or self._position
         self._line = None if heading is None else (n, e, heading)
         self._row_heading = None  # the next row's own average starts afresh

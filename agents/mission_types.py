@@ -19,6 +19,7 @@ class MissionConfig:
     row_spacing_m: float = 0.75
     rows: int | None = None  # stop after this many rows (None: until a search fails)
     first_shift: Literal["right", "left"] = "right"
+    row_heading_deg: float | None = None  # the rows' heading, when known: turn to it first
     lateral_gain: float = 1.5  # (m/s) per m of offset
     heading_gain: float = 1.5  # (deg/s) per deg of heading error
     max_lateral_m_s: float = 0.8

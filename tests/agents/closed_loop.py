@@ -67,11 +67,12 @@ class ClosedLoop:
             m = p.core.model
             self.mission.on_position(m.north_m, m.east_m, m.alt_rel_m, m.heading_deg)
             self.path.append((m.north_m, m.east_m, self.mission.state))
-            for ack in p.acks[self.seen_acks :]:
+            while self.seen_acks < len(p.acks):  # a reply may add acks: take those too
+                ack = p.acks[self.seen_acks]
+                self.seen_acks += 1
                 if ack.terminal and ack.id in self.tags:
                     self._perform(self.mission.on_ack(self.tags[ack.id], ack.status,
                                                       ack.detail, p.t))  # fmt: skip
-            self.seen_acks = len(p.acks)
             self._perform(self.mission.on_status(m.landed, m.armed))
             if p.t >= next_frame:
                 next_frame += self.frame_s

@@ -61,3 +61,23 @@ def test_unknown_row_count_ends_when_a_search_fails() -> None:
     assert cl.mission.state == "done"
     assert cl.mission.counters.rows_followed == 3
     assert cl.mission.counters.failed_searches == 1
+
+
+def test_rows_at_an_angle_with_their_heading_given() -> None:
+    """Rows heading 37 deg (north-east), bowed 0.4 m, starting 4 m ahead along them: told
+    the heading, the mission turns to it after take-off and flies the field as at 0 deg."""
+    base = default_field()
+    h = math.radians(37.0)
+    rows = msgspec.structs.replace(
+        base.rows, heading_deg=37.0, bow_m=0.4, start_north_m=4 * math.cos(h),
+        start_east_m=4 * math.sin(h),
+    )  # fmt: skip
+    field = msgspec.structs.replace(base, rows=rows, seed=3)
+    config = MissionConfig(rows=5, row_spacing_m=rows.spacing_m, row_heading_deg=37.0)
+    cl = ClosedLoop(field, config)
+    cl.run(max_s=400.0)
+    assert cl.mission.state == "done"
+    rms, covered, legs = _metrics(cl)
+    assert legs == [0, 1, 2, 3, 4]
+    assert rms <= 0.10
+    assert min(covered) >= 0.90

@@ -153,10 +153,11 @@ def test_without_overshoot_it_brakes_shifts_and_turns_to_the_reverse_heading() -
     assert m.state == "overshoot"  # braking first
     assert [s.name for s in sends(out) if s.tag.startswith("step")] == ["hold"]
     out = ack_step(m, out, 1.0)
-    shift = sends(out)[0]  # absolute: one spacing right of the row, abeam of the vehicle
+    shift = sends(out)[0]  # absolute: one spacing right of the row, abeam of its last sighting
     assert shift.name == "set_position"
-    assert shift.args["north_m"] == pytest.approx(m._position[0], abs=0.1)
-    assert shift.args["east_m"] == pytest.approx(0.1 + 0.75 + m._position[0] * 0.01745, abs=0.02)
+    assert m._position[0] > 3.0  # the vehicle coasted on past the row end
+    assert shift.args["north_m"] == pytest.approx(0.0, abs=0.02)  # the row was seen at 0
+    assert shift.args["east_m"] == pytest.approx(0.1 + 0.75, abs=0.01)
     assert shift.args["tolerance_m"] == 0.08
     out = ack_step(m, out, 1.5)
     assert sends(out)[0].args == {"heading_deg": 181.0, "relative": False, "rate_deg_s": 60.0}
@@ -183,16 +184,66 @@ def test_search_confirms_a_row_only_once_it_reaches_down_the_image() -> None:
     assert m.state == "follow"
 
 
-def test_search_ignores_a_row_nearer_the_neighbour_than_its_line() -> None:
+def next_row_search() -> tuple[CropRowMission, float, float]:
+    """A mission that followed a row north 0.1 m right of x = 0 (east 0.1) to north 4,
+    shifted one spacing right, turned, and now searches southwards for the next row at
+    east 0.85 (the vehicle placed there); returns it, the time and the north it is at."""
     m = searching()
-    neighbour = Guidance(0.5, 0.0, 0.5)  # 0.5 m off the line: past half a spacing
-    for i in range(5):
-        m.on_frame(neighbour, 0.1 * (i + 1))
+    t, north = 0.0, 0.0
+    for _ in range(20):
+        t += 0.1
+        north += 0.2
+        m.on_position(north, 0.0, 2.0, 0.0)
+        m.on_frame(Guidance(0.1, 0.0, 0.5), t)
+    out, t = coast(m, t, 12)  # the row ends: 3.6 m on, braking
+    out = ack_step(m, out, t)
+    shift = sends(out)[0]
+    assert shift.name == "set_position"
+    assert (shift.args["north_m"], shift.args["east_m"]) == pytest.approx((4.0, 0.85))
+    out = ack_step(m, out, t)  # shifted back abeam of where the row was last seen
+    assert sends(out)[0].args["heading_deg"] == pytest.approx(180.0, abs=0.1)
+    m.on_position(4.0, 0.85, 2.0, 180.0)
+    ack_step(m, out, t)
     assert m.state == "search"
-    m.on_position(0.3, 0.1, 2.0, 0.0)  # drifted 0.1 m right of the line: the row is left
-    m.on_frame(Guidance(-0.1, 0.0, 0.5), 0.6)
-    m.on_frame(Guidance(-0.1, 0.0, 0.5), 0.7)
+    return m, t, 4.0
+
+
+def test_search_ignores_a_row_nearer_the_neighbour_than_its_line() -> None:
+    m, t, north = next_row_search()
+    neighbour = Guidance(0.5, 0.0, 0.5)  # 0.5 m off the line: past half a spacing
+    for _ in range(5):
+        t += 0.1
+        m.on_frame(neighbour, t)
+    assert m.state == "search"
+    m.on_position(north - 0.3, 0.95, 2.0, 180.0)  # drifted 0.1 m east: the row is right
+    m.on_frame(Guidance(0.1, 0.0, 0.5), t + 0.1)
+    m.on_frame(Guidance(0.1, 0.0, 0.5), t + 0.2)
     assert m.state == "follow"
+
+
+def test_first_search_takes_the_row_nearest_the_centre_wherever_it_is() -> None:
+    m = searching()  # where the first row lies beside the vehicle is not known
+    m.on_frame(Guidance(0.5, 0.0, 0.5), 0.1)
+    m.on_frame(Guidance(0.5, 0.0, 0.5), 0.2)
+    assert m.state == "follow"
+
+
+def test_known_row_heading_turns_to_it_after_take_off() -> None:
+    m = CropRowMission(MissionConfig(row_heading_deg=-110.0))
+    m.on_position(0.0, 0.0, 0.0, 0.0)
+    out = ack_step(m, m.start(0.0), 1.0)
+    assert m.state == "turn"
+    assert sends(out)[0].args == {"heading_deg": 250.0, "relative": False, "rate_deg_s": 60.0}
+    m.on_position(0.0, 0.0, 2.0, 250.0)
+    ack_step(m, out, 3.0)
+    assert m.state == "search"
+    sp = sends(m.on_frame(None, 3.1))[-1].args
+    assert sp["north_m_s"] == pytest.approx(0.6)  # along the rows' heading: body-forward
+    assert sp["yaw_rate_deg_s"] == 0.0
+    out = m.on_frame(Guidance(0.0, 0.0, 0.5), 3.2)
+    m.on_frame(Guidance(0.0, 0.0, 0.5), 3.3)
+    assert m.state == "follow"
+    assert m._shift_sign == 1.0  # the first turn is no row change: the serpentine starts right
 
 
 def test_search_flies_along_its_line_and_back_onto_it() -> None:
@@ -225,24 +276,11 @@ def test_low_support_in_follow_coasts_to_the_row_end() -> None:
 
 
 def test_next_search_line_runs_through_the_shift_target_reversed() -> None:
-    m = searching()
-    t, north = 0.0, 0.0
-    for _ in range(20):  # follow a row 0.1 m right of the vehicle, heading north
-        t += 0.1
-        north += 0.2
-        m.on_position(north, 0.0, 2.0, 0.0)
-        m.on_frame(Guidance(0.1, 0.0, 0.5), t)
-    out, t = coast(m, t, 12)
-    out = ack_step(m, out, t)  # braked: shift to one spacing right of the row
-    shift = sends(out)[0]
-    assert shift.name == "set_position"
-    assert shift.args["east_m"] == pytest.approx(0.85, abs=1e-3)
-    out = ack_step(m, out, t)  # shifted
-    assert sends(out)[0].args["heading_deg"] == pytest.approx(180.0, abs=0.1)
-    m.on_position(north, 0.9, 2.0, 180.0)  # turned, 5 cm left of the target (east)
-    ack_step(m, out, t)
-    assert m.state == "search"
-    assert m._expected_offset() == pytest.approx(0.05, abs=1e-3)  # the line: to the right
+    m, t, north = next_row_search()
+    m.on_position(north, 0.9, 2.0, 180.0)  # 5 cm east of the line, facing south
+    sp = sends(m.on_frame(None, t + 0.1))[-1].args
+    assert sp["east_m_s"] > 0  # the line is to its right (west): back onto it
+    assert sp["north_m_s"] == pytest.approx(0.6, abs=0.01)
 
 
 def test_camera_hold_gives_the_cameras_reason() -> None:
