@@ -153,11 +153,11 @@ def test_without_overshoot_it_brakes_shifts_and_turns_to_the_reverse_heading() -
     assert m.state == "overshoot"  # braking first
     assert [s.name for s in sends(out) if s.tag.startswith("step")] == ["hold"]
     out = ack_step(m, out, 1.0)
-    shift = sends(out)[0]  # absolute: one spacing right of the row, abeam of its last sighting
+    shift = sends(out)[0]  # absolute: one spacing right of the row, 1 m past its last sighting
     assert shift.name == "set_position"
     assert m._position[0] > 3.0  # the vehicle coasted on past the row end
-    assert shift.args["north_m"] == pytest.approx(0.0, abs=0.02)  # the row was seen at 0
-    assert shift.args["east_m"] == pytest.approx(0.1 + 0.75, abs=0.01)
+    assert shift.args["north_m"] == pytest.approx(1.0, abs=0.02)  # the row was seen at 0
+    assert shift.args["east_m"] == pytest.approx(0.1 + 0.75 + 0.01745, abs=0.005)  # at 1 deg
     assert shift.args["tolerance_m"] == 0.08
     out = ack_step(m, out, 1.5)
     assert sends(out)[0].args == {"heading_deg": 181.0, "relative": False, "rate_deg_s": 60.0}
@@ -186,8 +186,8 @@ def test_search_confirms_a_row_only_once_it_reaches_down_the_image() -> None:
 
 def next_row_search() -> tuple[CropRowMission, float, float]:
     """A mission that followed a row north 0.1 m right of x = 0 (east 0.1) to north 4,
-    shifted one spacing right, turned, and now searches southwards for the next row at
-    east 0.85 (the vehicle placed there); returns it, the time and the north it is at."""
+    shifted one spacing right to 1 m past that, turned, and now searches southwards for the
+    next row at east 0.85 (the vehicle placed there); returns it, the time and its north."""
     m = searching()
     t, north = 0.0, 0.0
     for _ in range(20):
@@ -199,13 +199,13 @@ def next_row_search() -> tuple[CropRowMission, float, float]:
     out = ack_step(m, out, t)
     shift = sends(out)[0]
     assert shift.name == "set_position"
-    assert (shift.args["north_m"], shift.args["east_m"]) == pytest.approx((4.0, 0.85))
-    out = ack_step(m, out, t)  # shifted back abeam of where the row was last seen
+    assert (shift.args["north_m"], shift.args["east_m"]) == pytest.approx((5.0, 0.85))
+    out = ack_step(m, out, t)  # shifted back to 1 m past where the row was last seen
     assert sends(out)[0].args["heading_deg"] == pytest.approx(180.0, abs=0.1)
-    m.on_position(4.0, 0.85, 2.0, 180.0)
+    m.on_position(5.0, 0.85, 2.0, 180.0)
     ack_step(m, out, t)
     assert m.state == "search"
-    return m, t, 4.0
+    return m, t, 5.0
 
 
 def test_search_ignores_a_row_nearer_the_neighbour_than_its_line() -> None:
