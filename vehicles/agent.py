@@ -181,6 +181,7 @@ class VehicleAgent:
             self._flush_link()
         if link is not None and link in readable:
             self._read_link(link)
+            self._publish()  # a COMMAND_ACK's done ack before the timers' telemetry
         with self.lock:
             self._dispatch(self.core.tick(time.monotonic()))
         if self._link_error:

@@ -295,8 +295,4 @@ def _command_message(target: int, step: Cmd, attempt: int) -> Any:
             frame=step.frame, command=step.command, param1=p[0], param2=p[1], param3=p[2],
             param4=p[3], x=int(p[4] * 1e7), y=int(p[5] * 1e7), z=p[6],
         )  # fmt: skip
-    return mav.message(
-        "COMMAND_LONG", target_system=target, target_component=mav.MAV_COMP_ID_AUTOPILOT1,
-        command=step.command, confirmation=min(attempt, 255), param1=p[0], param2=p[1],
-        param3=p[2], param4=p[3], param5=p[4], param6=p[5], param7=p[6],
-    )  # fmt: skip
+    return mav.command_long(target, mav.MAV_COMP_ID_AUTOPILOT1, step.command, p, min(attempt, 255))

@@ -472,6 +472,17 @@ def message(name: str, /, **fields: Any) -> Message:
     return layout.cls(*args)
 
 
+def command_long(
+    target_system: int, target_component: int, command: int, params: tuple[float, ...],
+    confirmation: int = 0,
+) -> Message:  # fmt: skip
+    """COMMAND_LONG with its seven ``params``: what every command writes, built without
+    :func:`message`'s per-field lookups."""
+    return _dialect.MAVLink_command_long_message(
+        target_system, target_component, command, confirmation, *params
+    )
+
+
 def message_id(name: str) -> int:
     """The numeric id of the message ``name``."""
     return int(_message_class(name.upper()).id)
