@@ -57,7 +57,8 @@ def test_latency_peer_json_with_thesis_baseline_and_plot(tmp_path: Path) -> None
     assert data["mode"] == "peer"
     (row,) = data["rows"]
     assert (row["agents"], row["messages"], row["lost"]) == (2, 3, 0)
-    for key in ("executed_ms", "acked_ms", "floor_ms", "thesis_executed_ms", "thesis_acked_ms"):
+    for key in ("executed_ms", "acked_ms", "floor_ms", "delivered_ms", "thesis_executed_ms",
+                "thesis_acked_ms"):  # fmt: skip
         assert is_triple(row[key]), key
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -10,6 +10,8 @@ its COMMAND_ACK (setpoints would coalesce). Per agent count, in the same run:
   vehicle agent's session (same sessions, same route), the time stamped in the callback;
 - *executed*: publish -> the handler's MAVLink message written to the autopilot link
   (the vehicle agent's ``--trace-executed`` record);
+- *delivered*: publish -> the command in the vehicle agent's callback (the same record),
+  to set beside the floor: what the fabric adds before its own work begins;
 - *acked*: publish -> the terminal ``done`` ack received back by the agent;
 - with ``--baseline thesis-tcp``: the same messages through the thesis' architecture
   rebuilt (:mod:`vehicles.bench.thesis`) to the same simulated vehicles.
@@ -83,6 +85,7 @@ class Row:
     floor: Summary
     executed: Summary
     acked: Summary
+    delivered: Summary
     lost: int = 0  # commands without an executed record or a done ack
     floor_lost: int = 0
     thesis: dict[str, Summary] = field(default_factory=dict)  # executed, acked
@@ -96,6 +99,7 @@ class Row:
             "agents": self.agents, "messages": self.messages,
             "executed_ms": as_dict(self.executed), "acked_ms": as_dict(self.acked),
             "floor_ms": as_dict(self.floor), "ratio_p50": round(self.ratio, 3),
+            "delivered_ms": as_dict(self.delivered),
             "lost": self.lost, "floor_lost": self.floor_lost,
         }  # fmt: skip
         for name, summary in self.thesis.items():
@@ -129,14 +133,17 @@ class Experiment:
             jobs.append(job)
         return run_job(self.probes[:n], jobs, messages * period + 30)
 
-    def _traced(self, topic: str, results: list[dict[str, Any]], n: int) -> dict[str, float]:
-        """Trace time minus publish time (ms) per message that has one."""
+    def _traced(
+        self, topic: str, results: list[dict[str, Any]], n: int, field: str = "at"
+    ) -> dict[str, float]:
+        """Trace time (``at`` or ``received``) minus publish time (ms) per message."""
         wanted = [(topic, f"agent{i + 1}", ident) for i in range(n) for ident in results[i]["sent"]]
         self.traces.wait(wanted, 3.0)
+        times = self.traces.at if field == "at" else self.traces.received
         out = {}
         for i, result in enumerate(results):
             for ident, sent in result["sent"].items():
-                at = self.traces.at.get((topic, f"agent{i + 1}", ident))
+                at = times.get((topic, f"agent{i + 1}", ident))
                 if at is not None:
                     out[f"{i}/{ident}"] = (at - sent) * 1000.0
         return out
@@ -147,6 +154,7 @@ class Experiment:
         rounds = max(1, min(self.args.rounds, m))
         floor: dict[str, float] = {}
         executed: dict[str, float] = {}
+        delivered: dict[str, float] = {}
         acked: list[float] = []
         thesis: dict[str, list[float]] = {"executed": [], "acked": []}
         for r in range(rounds):
@@ -154,6 +162,7 @@ class Experiment:
             floor |= self._traced("pong", self.phase("floor", n, f"f{n}r{r}", count), n)
             res = self.phase("command", n, f"c{n}r{r}", count)
             executed |= self._traced("executed", res, n)
+            delivered |= self._traced("executed", res, n, "received")
             acked += [(x["acked"][k] - x["sent"][k]) * 1000.0 for x in res for k in x["acked"]
                       if x["status"].get(k) == "done"]  # fmt: skip
             if self.args.baseline:
@@ -163,7 +172,8 @@ class Experiment:
                                      for x in res for k in x[name]]  # fmt: skip
         lost = n * m - min(len(executed), len(acked))
         row = Row(n, m, summarize(floor.values()), summarize(executed.values()),
-                  summarize(acked), lost, n * m - len(floor))  # fmt: skip
+                  summarize(acked), summarize(delivered.values()), lost,
+                  n * m - len(floor))  # fmt: skip
         if self.args.baseline:
             row.thesis = {name: summarize(values) for name, values in thesis.items()}
         return row
@@ -182,12 +192,13 @@ def _triple(s: Summary) -> list[object]:
 
 def tables(rows: list[Row], args: argparse.Namespace) -> str:
     headers = ["agents", "msgs", "floor p50", "mean", "p99", "executed p50", "mean", "p99",
-               "ratio p50", "acked p50", "mean", "p99", "lost"]  # fmt: skip
+               "ratio p50", "delivered p50", "acked p50", "mean", "p99", "lost"]  # fmt: skip
     body = [[r.agents, r.agents * r.messages, *_triple(r.floor), *_triple(r.executed),
-             r.ratio, *_triple(r.acked), r.lost] for r in rows]  # fmt: skip
+             r.ratio, r.delivered.p50, *_triple(r.acked), r.lost] for r in rows]  # fmt: skip
     out = [f"fabric, {args.mode} mode, {args.vehicles} vehicle(s), {args.rate_hz:g} msg/s "
            "per agent; publish -> (floor: subscriber callback | executed: MAVLink written | "
-           "acked: done ack back), ms", render(headers, body)]  # fmt: skip
+           "delivered: command callback | acked: done ack back), ms",
+           render(headers, body)]  # fmt: skip
     if args.baseline:
         headers = ["agents", "fabric executed p50", "mean", "p99", "thesis-tcp executed p50",
                    "mean", "p99", "thesis-tcp acked p50", "mean", "p99"]  # fmt: skip

@@ -50,10 +50,12 @@ class RigSpec:
 
 
 class Traces:
-    """The vehicle agents' executed and pong records: ``at`` per (topic, source, id)."""
+    """The vehicle agents' executed and pong records: ``at`` per (topic, source, id), and
+    ``received`` (when the command reached the vehicle agent) where the record has it."""
 
     def __init__(self, session: zenoh.Session) -> None:
         self.at: dict[tuple[str, str, str], float] = {}
+        self.received: dict[tuple[str, str, str], float] = {}
         self._changed = threading.Condition()
         self._subs = [
             session.declare_subscriber(keys.data(keys.ALL, "vehicle", topic), self._on)
@@ -66,10 +68,14 @@ class Traces:
             record = msgspec.msgpack.decode(sample.payload.to_bytes())
             entry = (topic, str(record["source"]), str(record["id"]))
             at = float(record["at"])
-        except (msgspec.DecodeError, KeyError, TypeError, ValueError):
+            received = record.get("received")
+            received = None if received is None else float(received)
+        except (msgspec.DecodeError, KeyError, TypeError, ValueError, AttributeError):
             return
         with self._changed:
             self.at[entry] = at
+            if received is not None:
+                self.received[entry] = received
             self._changed.notify_all()
 
     def wait(self, wanted: Iterable[tuple[str, str, str]], timeout_s: float) -> None:
