@@ -276,19 +276,19 @@ class CropRowMission:
         self._setpoint(c.speed_m_s, right, yaw_rate)
 
     def _shift_target(self) -> tuple[str, dict[str, Any]]:
-        """One spacing beside the row just followed, ``shift_past_m`` past where it was last
-        seen (its end; so that after the turn the next row's end is ahead of the camera): an
-        absolute target, so neither a drift while coasting past the row end nor the error of
-        the row's averaged heading over the overrun (decimetres at 5 m/s on a bowed row)
-        carries over to the next row; the line is the one of the frames that showed the row
-        well (``move_by`` from here when the row was never located)."""
+        """One spacing beside the row just followed, ``shift_past_s`` of cruise past where it
+        was last seen (its end; so that after the turn the next row's end is ahead of the
+        camera): an absolute target, so neither a drift while coasting past the row end nor
+        the error of the row's averaged heading over the overrun (decimetres at 5 m/s on a
+        bowed row) carries over to the next row; the line is the one of the frames that
+        showed the row well (``move_by`` from here when the row was never located)."""
         c = self.config
         side = self._shift_sign * c.row_spacing_m
         if self._row_point is None or self._row_heading is None:
             return "move_by", {"right_m": side, "tolerance_m": c.shift_tolerance_m}
         row = (*self._row_point, self._row_heading)
         n, e = lines.beside(row, self._last_seen or self._position, side)
-        dn, de = lines.along(row, c.shift_past_m, 0.0)
+        dn, de = lines.along(row, c.shift_past_s * c.speed_m_s, 0.0)
         north, east = self._shift_to = (n + dn, e + de)
         return "set_position", {
             "north_m": round(north, 3),

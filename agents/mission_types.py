@@ -32,7 +32,8 @@ class MissionConfig:
     follow_support: float = 0.3  # less of the row in view steers nothing (its end is near)
     search_distance_m: float = 5.0
     shift_tolerance_m: float = 0.08  # the next row must be under the camera's centre
-    shift_past_m: float = 1.0  # shift to beside this far past the row's last sighting
+    shift_past_s: float = 0.5  # shift to beside the row this far (s of cruise) past its
+    # last sighting: the last frames that show a row arrive later the faster it is flown
     altitude_gain: float = 1.0  # (m/s) per m of altitude error, holding takeoff_alt_m
     max_failed_searches: int = 1
     camera_timeout_s: float = 1.0
