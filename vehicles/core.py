@@ -131,8 +131,9 @@ class VehicleCore:
             self.rejected["oversized"] += 1  # not even the source is read: counted only
             log.warning("command of %d bytes on %s dropped", len(payload), key_name)
             return None
+        registered = self.registry.get(key_name)
         try:
-            if self.registry.get(key_name) is None:  # registered names are snake_case already
+            if registered is None:  # registered names are snake_case already
                 keys.validate_name(key_name, "command name")
         except InvalidKeyError as exc:
             who = messages.salvage_identity(payload)
@@ -156,7 +157,8 @@ class VehicleCore:
         if reason := self._access(cmd.source, name):
             self._reject(reason, "access", ident, name)
             return None
-        spec = self.registry.get(name)
+        spec = registered if registered is not None and registered.name == name else None
+        spec = spec or self.registry.get(name)  # the key may carry a thesis alias
         if spec is None:
             known = ", ".join(self.registry.names())
             self._reject(f"unknown command {name!r}; known: {known}", "unknown", ident, name)

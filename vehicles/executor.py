@@ -112,7 +112,9 @@ class Executor:
             return []
         if req.expires_at is not None and req.expires_at <= now:
             return [AckOut(req, "expired", "its ttl had elapsed when it arrived")]
-        queue = self.queues.setdefault(req.source, deque())
+        queue = self.queues.get(req.source)
+        if queue is None:
+            queue = self.queues[req.source] = deque()
         if len(queue) >= self.config.max_queue:
             return [AckOut(req, "rejected", f"queue of {req.source} full ({len(queue)})")]
         out: list[Effect] = []
@@ -232,7 +234,9 @@ class Executor:
     def _is_duplicate(self, req: Request) -> bool:
         if not req.id or req.meta.get("auto_id"):
             return False  # the vehicle numbered it: nothing to deduplicate against
-        seen = self._seen.setdefault(req.source, OrderedDict())
+        seen = self._seen.get(req.source)
+        if seen is None:
+            seen = self._seen[req.source] = OrderedDict()
         if req.id in seen:
             return True
         seen[req.id] = None
