@@ -6,8 +6,8 @@ state queries and publishes acks and telemetry. It knows nothing of MAVLink: the
 agent (and the test responders) give it callbacks. The command callback runs on a zenoh
 thread and must return quickly: by default a thread zenoh-python keeps for the
 subscriber; with ``direct=True`` zenoh's network thread itself, which saves a thread
-switch per command but holds up whatever arrives behind it, so such a callback must
-neither block nor call zenoh (hand puts over to another thread).
+switch per command but holds up whatever arrives behind it, so such a callback must not
+block (beyond a short lock) nor call zenoh (it hands its puts over to another thread).
 """
 
 from __future__ import annotations
