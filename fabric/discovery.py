@@ -10,12 +10,16 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 
 import zenoh
 
 from fabric import keys
 from fabric.errors import InvalidKeyError
+
+EMPTY_RETRIES = 5  # an empty liveliness answer that came at once is asked again
+EMPTY_RETRY_S = 0.05
 
 log = logging.getLogger(__name__)
 
@@ -44,13 +48,34 @@ def _identify(key: str) -> tuple[str, str] | None:
 
 
 def snapshot(session: zenoh.Session, timeout_s: float = 1.0) -> tuple[list[str], list[str]]:
-    """(vehicles, agents) online now, sorted, by a liveliness query."""
+    """(vehicles, agents) online now, sorted, by a liveliness query.
+
+    A client session that has just connected can answer a liveliness query at once and
+    empty, before the router has told it of the tokens it knows (eclipse-zenoh 1.10: about
+    one query in 15 on a loaded 2-core machine, right after the session opened). An empty
+    answer that came back at once is therefore asked again, up to ``EMPTY_RETRIES`` times
+    ``EMPTY_RETRY_S`` apart: a fabric with nothing online answers after ~0.5 s."""
     found: dict[str, set[str]] = {"vehicle": set(), "agent": set()}
+    deadline = time.monotonic() + timeout_s
     for selector in (keys.vehicle_alive(), keys.agent_alive()):
-        for reply in session.liveliness().get(selector, timeout=timeout_s):
-            if reply.ok is not None and (who := _identify(str(reply.ok.key_expr))):
-                found[who[0]].add(who[1])
+        for attempt in range(EMPTY_RETRIES + 1):
+            asked = time.monotonic()
+            names = _query(session, selector, max(deadline - asked, 0.05))
+            instant = time.monotonic() - asked < EMPTY_RETRY_S
+            if names or not instant or attempt == EMPTY_RETRIES or time.monotonic() > deadline:
+                break
+            time.sleep(EMPTY_RETRY_S)  # the router's declarations are on their way
+        for kind, name in names:
+            found[kind].add(name)
     return sorted(found["vehicle"]), sorted(found["agent"])
+
+
+def _query(session: zenoh.Session, selector: str, timeout_s: float) -> list[tuple[str, str]]:
+    out = []
+    for reply in session.liveliness().get(selector, timeout=timeout_s):
+        if reply.ok is not None and (who := _identify(str(reply.ok.key_expr))):
+            out.append(who)
+    return out
 
 
 class Directory:

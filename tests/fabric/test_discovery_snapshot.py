@@ -1,0 +1,66 @@
+"""``discovery.snapshot`` asks again when a liveliness query came back empty at once.
+
+A client session that has just connected can get such an answer before the router has
+told it of the tokens (eclipse-zenoh 1.10, about one query in 15 under load; the real path
+is in test_fabric_integration.py). The session here is a stand-in that answers from a
+script, so the retry itself can be checked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from fabric import discovery, keys
+
+
+@dataclass
+class _Sample:
+    key_expr: str
+
+
+@dataclass
+class _Reply:
+    ok: _Sample | None
+
+
+class _Liveliness:
+    def __init__(self, answers: dict[str, list[list[str]]]) -> None:
+        self.answers = answers
+        self.asked: list[str] = []
+
+    def get(self, selector: str, timeout: float) -> list[_Reply]:
+        self.asked.append(selector)
+        script = self.answers[selector]
+        keys_now = script.pop(0) if len(script) > 1 else script[0]
+        return [_Reply(_Sample(k)) for k in keys_now]
+
+
+class _Session:
+    def __init__(self, answers: dict[str, list[list[str]]]) -> None:
+        self.live = _Liveliness(answers)
+
+    def liveliness(self) -> _Liveliness:
+        return self.live
+
+
+def _session(vehicles: list[list[str]], agents: list[list[str]]) -> Any:
+    return _Session({keys.vehicle_alive(): vehicles, keys.agent_alive(): agents})
+
+
+def test_an_instant_empty_answer_is_asked_again() -> None:
+    s = _session([[], [], [keys.vehicle_alive("3")]], [[keys.agent_alive("ndvi-3")]])
+    assert discovery.snapshot(s, 2.0) == (["3"], ["ndvi-3"])
+    assert s.live.asked.count(keys.vehicle_alive()) == 3
+
+
+def test_nothing_online_is_an_empty_answer_after_the_retries() -> None:
+    s = _session([[]], [[]])
+    assert discovery.snapshot(s, 2.0) == ([], [])
+    assert s.live.asked.count(keys.vehicle_alive()) == discovery.EMPTY_RETRIES + 1
+
+
+def test_a_found_token_is_not_asked_again() -> None:
+    s = _session([[keys.vehicle_alive("1"), keys.vehicle_alive("2")]], [[]])
+    assert discovery.snapshot(s, 2.0)[0] == ["1", "2"]
+    assert s.live.asked.count(keys.vehicle_alive()) == 1
