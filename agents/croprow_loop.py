@@ -99,7 +99,7 @@ class CropRowLoop:
 
     def _guidance(self, frame: Any) -> Guidance | None:
         image = frame.image
-        det = croprow.detect_rows(image, self.method)
+        det = croprow.detect_rows(image, self.method, min_confidence=follower.DETECT_MIN_CONFIDENCE)
         alt = self.alt_m
         if getattr(frame, "time_boot_s", None) is not None:
             pos = self.rt.position_at(frame.time_boot_s)

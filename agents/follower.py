@@ -70,6 +70,11 @@ from agents.croprow import CropRow, RowDetection
 F64 = npt.NDArray[np.float64]
 Projection = Literal["pinhole", "thesis"]
 MIN_FIT_POINTS = 4  # supported points a ground line is fitted to (else all points)
+# The follower asks the detector for every comb, however weak (``detect_rows(...,
+# min_confidence=DETECT_MIN_CONFIDENCE)``), and judges a row by its support instead: an
+# edge row has a neighbour on one side only, and at 0.9 m spacing its comb confidence
+# falls to 0-0.2 for metres while its support stays >= 0.9; bare soil's support is < 0.3.
+DETECT_MIN_CONFIDENCE = 0.0
 
 
 @dataclass(frozen=True, slots=True)

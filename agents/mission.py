@@ -91,6 +91,8 @@ class CropRowMission:
     _camera_fault: str | None = None
     _gate: bool = True  # the search accepts only a row near its line
     _first_turn: bool = False  # turning to the rows' heading after take-off
+    _row_start: lines.Point | None = None  # where the row being followed was found
+    _row_lengths: list[float] = field(default_factory=list)  # of the rows followed
     _resume: State | None = None  # where a camera hold goes back to when frames return
     _rejected_run: int = 0
     _vehicle_online: bool = True
@@ -205,7 +207,7 @@ class CropRowMission:
             if self._seen >= c.confirm_frames:
                 self.counters.rows_found += 1
                 self._row_lost_at = None
-                self._last_seen = self._position
+                self._last_seen = self._row_start = self._position
                 self._line = None
                 self._set("follow", f"row {self.counters.rows_found} found")
                 self._follow(g, now)
@@ -252,9 +254,9 @@ class CropRowMission:
             if self._row_lost_at is None:
                 self._row_lost_at = now
             seen = self._last_seen or self._position
-            if math.dist(seen, self._position) >= c.lost_row_m:
+            if math.dist(seen, self._position) >= self._lost_limit(seen):
                 self.counters.rows_followed += 1
-                seen = self._last_seen or self._position
+                self._row_lengths.append(math.dist(self._row_start or seen, seen))
                 self._overrun_m = math.dist(seen, self._position)
                 detail = f"end of row {self.counters.rows_followed}"
                 if c.overshoot_m > 0:
@@ -274,6 +276,17 @@ class CropRowMission:
         right = _clamp(c.lateral_gain * g.lateral_offset_m, c.max_lateral_m_s)
         yaw_rate = _clamp(c.heading_gain * g.heading_error_deg, c.max_yaw_rate_deg_s)
         self._setpoint(c.speed_m_s, right, yaw_rate)
+
+    def _lost_limit(self, seen: lines.Point) -> float:
+        """How far out of sight a row has ended: ``lost_row_m``, or ``lost_early_m`` while
+        the row is still well short of the rows followed before (the field's rows are
+        about equally long; a faint stretch of an edge row can hide it for metres)."""
+        c = self.config
+        if not self._row_lengths or self._row_start is None:
+            return c.lost_row_m
+        expected = sorted(self._row_lengths)[len(self._row_lengths) // 2]
+        early = math.dist(self._row_start, seen) < c.row_length_share * expected
+        return c.lost_early_m if early else c.lost_row_m
 
     def _shift_target(self) -> tuple[str, dict[str, Any]]:
         """One spacing beside the row just followed, ``shift_past_s`` of cruise past where it

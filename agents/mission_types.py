@@ -26,6 +26,8 @@ class MissionConfig:
     max_yaw_rate_deg_s: float = 45.0
     lost_row_m: float = 3.0  # row out of sight for this far: its end (longer than a gap
     # or a stretch where the edge row is too faint to detect, ~2 m in the default field)
+    lost_early_m: float = 8.0  # ... while the row is well short of those before it
+    row_length_share: float = 0.7  # "well short": under this share of their median length
     overshoot_m: float = 0.0  # the row is lost only once the camera's near edge passed its end
     confirm_frames: int = 2
     confirm_support: float = 0.6  # a row is found once it reaches this far down the image

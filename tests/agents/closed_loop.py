@@ -51,7 +51,7 @@ class ClosedLoop:
         view = View(north_m=pose.north_m, east_m=pose.east_m, down_m=pose.down_m,
                     yaw_deg=math.degrees(pose.yaw_rad), tilt_deg=self.camera[3])  # fmt: skip
         image = self.renderer.render(view).rgb
-        det = croprow.detect_rows(image)
+        det = croprow.detect_rows(image, min_confidence=follower.DETECT_MIN_CONFIDENCE)
         w, h, fov, tilt = self.camera
         cam = follower.Camera(w, h, fov, tilt, max(pose.alt_rel_m, 0.3))
         g = follower.follow(det, cam) if det.found else None

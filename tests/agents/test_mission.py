@@ -310,3 +310,38 @@ def test_refused_rtl_is_asked_again_after_a_hold_not_at_once() -> None:
     assert sends(m.tick(11.0)) == []
     again = sends(m.tick(12.2))
     assert [s.name for s in again] == ["rtl"]
+
+
+def test_a_row_lost_well_short_of_the_others_is_coasted_further() -> None:
+    """After a 10 m row, a row out of sight 4 m after its start is a faint stretch, not its
+    end (``lost_early_m``); out of sight once it is as long as the others, it has ended."""
+    m, t, north = next_row_search()  # the first row: 4 m long
+    m._row_lengths = [10.0]  # as if the rows before were 10 m long
+    t += 0.1
+    m.on_frame(Guidance(0.0, 0.0, 0.5), t)
+    m.on_frame(Guidance(0.0, 0.0, 0.5), t + 0.1)
+    assert m.state == "follow"
+    t += 0.1
+    for _ in range(20):  # 4 m along the row, south
+        t += 0.1
+        north -= 0.2
+        m.on_position(north, 0.85, 2.0, 180.0)
+        m.on_frame(Guidance(0.0, 0.0, 0.5), t)
+    for _ in range(20):  # 6 m out of sight: more than lost_row_m, less than lost_early_m
+        t += 0.1
+        north -= 0.3
+        m.on_position(north, 0.85, 2.0, 180.0)
+        m.on_frame(None, t)
+    assert m.state == "follow"
+    for _ in range(10):  # seen again, now 10 m long in all, then lost for good
+        t += 0.1
+        north -= 0.3
+        m.on_position(north, 0.85, 2.0, 180.0)
+        m.on_frame(Guidance(0.0, 0.0, 0.5), t)
+    for _ in range(11):
+        t += 0.1
+        north -= 0.3
+        m.on_position(north, 0.85, 2.0, 180.0)
+        m.on_frame(None, t)
+    assert m.state == "overshoot"
+    assert m._row_lengths[-1] == pytest.approx(4.0 + 6.0 + 3.0, abs=0.35)
