@@ -63,17 +63,26 @@ def test_unknown_row_count_ends_when_a_search_fails() -> None:
     assert cl.mission.counters.failed_searches == 1
 
 
-def test_rows_at_an_angle_with_their_heading_given() -> None:
-    """Rows heading 37 deg (north-east), bowed 0.4 m, starting 4 m ahead along them: told
-    the heading, the mission turns to it after take-off and flies the field as at 0 deg."""
+@pytest.mark.parametrize(
+    ("heading", "bow", "spacing", "speed", "seed"),
+    [(37.0, 0.4, 0.75, 2.0, 3), (250.0, 0.3, 0.9, 5.0, 4)],
+)
+def test_rows_at_an_angle_with_their_heading_given(
+    heading: float, bow: float, spacing: float, speed: float, seed: int
+) -> None:
+    """Rows at an angle to north, bowed, starting 4 m ahead along them: told the heading,
+    the mission turns to it after take-off and flies the field as at 0 deg. The second
+    field's edge row has a comb confidence of 0-0.2 for metres (one neighbour, 0.9 m
+    apart): it is followed on its support."""
     base = default_field()
-    h = math.radians(37.0)
+    h = math.radians(heading)
     rows = msgspec.structs.replace(
-        base.rows, heading_deg=37.0, bow_m=0.4, start_north_m=4 * math.cos(h),
-        start_east_m=4 * math.sin(h),
+        base.rows, heading_deg=heading, bow_m=bow, spacing_m=spacing,
+        start_north_m=4 * math.cos(h), start_east_m=4 * math.sin(h),
     )  # fmt: skip
-    field = msgspec.structs.replace(base, rows=rows, seed=3)
-    config = MissionConfig(rows=5, row_spacing_m=rows.spacing_m, row_heading_deg=37.0)
+    field = msgspec.structs.replace(base, rows=rows, seed=seed)
+    config = MissionConfig(rows=5, row_spacing_m=spacing, row_heading_deg=heading,
+                           speed_m_s=speed)  # fmt: skip
     cl = ClosedLoop(field, config)
     cl.run(max_s=400.0)
     assert cl.mission.state == "done"
