@@ -75,13 +75,12 @@ class CropRowMission:
     _tags: int = 0
     _last_frame: float | None = None
     _seen: int = 0  # consecutive frames with a row
-    _row_lost_at: float | None = None
-    _search_from: tuple[float, float] | None = None
-    _position: tuple[float, float] = (0.0, 0.0)
+    _search_from: lines.Point | None = None
+    _position: lines.Point = (0.0, 0.0)
     _alt_m: float | None = None
     _heading: float | None = None
     _row_heading: float | None = None  # the heading while following the last row
-    _last_seen: tuple[float, float] | None = None
+    _last_seen: lines.Point | None = None
     _row_point: lines.Point | None = None  # where the row was last in view
     _overrun_m: float = 0.0  # how far past that point the vehicle went before the turn
     _shift_to: lines.Point | None = None  # the shift's absolute target (north, east)
@@ -206,7 +205,6 @@ class CropRowMission:
             self._seen += 1
             if self._seen >= c.confirm_frames:
                 self.counters.rows_found += 1
-                self._row_lost_at = None
                 self._last_seen = self._row_start = self._position
                 self._line = None
                 self._set("follow", f"row {self.counters.rows_found} found")
@@ -251,8 +249,6 @@ class CropRowMission:
         if g is not None and g.support < c.follow_support:
             g = None
         if g is None:
-            if self._row_lost_at is None:
-                self._row_lost_at = now
             seen = self._last_seen or self._position
             if math.dist(seen, self._position) >= self._lost_limit(seen):
                 self.counters.rows_followed += 1
@@ -266,7 +262,6 @@ class CropRowMission:
                 return
             self._setpoint(c.speed_m_s, 0.0, 0.0)  # coast through a gap
             return
-        self._row_lost_at = None
         self._last_seen = self._position
         # where the row itself is (NED), for the shift: from frames that show it well (the
         # last stubs of a row give a line fitted to a few points, off by decimetres)

@@ -20,6 +20,7 @@ from fabric.errors import InvalidKeyError
 
 EMPTY_RETRIES = 5  # an empty liveliness answer that came at once is asked again
 EMPTY_RETRY_S = 0.05
+_clock, _sleep = time.monotonic, time.sleep  # (tests replace them)
 
 log = logging.getLogger(__name__)
 
@@ -56,15 +57,15 @@ def snapshot(session: zenoh.Session, timeout_s: float = 1.0) -> tuple[list[str],
     answer that came back at once is therefore asked again, up to ``EMPTY_RETRIES`` times
     ``EMPTY_RETRY_S`` apart: a fabric with nothing online answers after ~0.5 s."""
     found: dict[str, set[str]] = {"vehicle": set(), "agent": set()}
-    deadline = time.monotonic() + timeout_s
+    deadline = _clock() + timeout_s
     for selector in (keys.vehicle_alive(), keys.agent_alive()):
         for attempt in range(EMPTY_RETRIES + 1):
-            asked = time.monotonic()
+            asked = _clock()
             names = _query(session, selector, max(deadline - asked, 0.05))
-            instant = time.monotonic() - asked < EMPTY_RETRY_S
-            if names or not instant or attempt == EMPTY_RETRIES or time.monotonic() > deadline:
+            instant = _clock() - asked < EMPTY_RETRY_S
+            if names or not instant or attempt == EMPTY_RETRIES or _clock() > deadline:
                 break
-            time.sleep(EMPTY_RETRY_S)  # the router's declarations are on their way
+            _sleep(EMPTY_RETRY_S)  # the router's declarations are on their way
         for kind, name in names:
             found[kind].add(name)
     return sorted(found["vehicle"]), sorted(found["agent"])

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -188,3 +189,10 @@ def profile_from_args(args: argparse.Namespace, *, router: bool = False) -> Prof
         lease_ms=args.lease_ms,
         credentials=credentials_from_args(args),
     )
+
+
+def free_port() -> int:
+    """A TCP port the OS says is free now on 127.0.0.1 (for a local router, tests, benches)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])

@@ -182,3 +182,23 @@ class Pair:
         assert self.command("arm", **kw).status == "done"
         ack = self.command("takeoff", {"alt_m": alt_m}, **kw)
         assert ack.status == "done", ack
+
+
+def check_lives(pair: Pair, final: bool) -> None:
+    """Every command's acks so far are one life: refused (rejected, expired) on arrival
+    until accepted, then queued, maybe executing, and at most one terminal ack after which
+    nothing comes; ``final``: every accepted command has ended."""
+    history: dict[tuple[str, str], list[str]] = {}
+    for ack in pair.acks:
+        history.setdefault((ack.source, ack.id), []).append(ack.status)
+    for key, seen in history.items():
+        refused = seen.index("queued") if "queued" in seen else len(seen)
+        assert set(seen[:refused]) <= {"rejected", "expired"}, (key, seen)
+        life = seen[refused:]
+        if not life:
+            continue
+        ended = [s for s in life if s in messages.TERMINAL]
+        assert len(ended) <= 1, (key, seen)
+        assert life[: len(life) - len(ended)] in (["queued"], ["queued", "executing"]), (key, seen)
+        if final:
+            assert ended, (key, seen)

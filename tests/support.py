@@ -7,7 +7,6 @@ import os
 import queue
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -15,16 +14,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from fabric.session import free_port  # noqa: F401  (one definition, shared with the benches)
+
 ROOT = Path(__file__).resolve().parent.parent
 UAV = [sys.executable, "-m", "fabric.cli"]
 DATA = ROOT.parent / "shared" / "data"
-
-
-def free_port() -> int:
-    """A TCP port the OS says is free now on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def endpoint(port: int) -> str:

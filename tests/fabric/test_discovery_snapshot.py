@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import pytest
+
 from fabric import discovery, keys
 
 
@@ -46,6 +48,19 @@ class _Session:
 
 def _session(vehicles: list[list[str]], agents: list[list[str]]) -> Any:
     return _Session({keys.vehicle_alive(): vehicles, keys.agent_alive(): agents})
+
+
+@pytest.fixture(autouse=True)
+def clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A clock that moves only when snapshot sleeps: every scripted answer comes at once,
+    however loaded the machine."""
+    now = [0.0]
+
+    def sleep(s: float) -> None:
+        now[0] += s
+
+    monkeypatch.setattr(discovery, "_clock", lambda: now[0])
+    monkeypatch.setattr(discovery, "_sleep", sleep)
 
 
 def test_an_instant_empty_answer_is_asked_again() -> None:

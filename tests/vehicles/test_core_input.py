@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from pairing import WALL0, Pair
+from pairing import WALL0, Pair, check_lives
 
 from fabric import messages
 from fabric.messages import MAX_PAYLOAD_BYTES, Command
@@ -244,17 +244,7 @@ def test_arbitrary_payloads_never_raise_and_every_command_ends_once(
     pair.run(2.0)
     pair.link_up = False
     pair._effects(pair.core.handle_link_down(pair.t))  # ends whatever still runs
-    history: dict[tuple[str, str], list[str]] = {}
-    for ack in pair.acks:
-        history.setdefault((ack.source, ack.id), []).append(ack.status)
-    for key, seen in history.items():
-        # refused on arrival (a re-sent refused message is refused again) until accepted
-        refused = seen.index("queued") if "queued" in seen else len(seen)
-        assert set(seen[:refused]) <= {"rejected", "expired"}, (key, seen)
-        life = seen[refused:]  # accepted: one life, one terminal ack, nothing after it
-        if life:
-            assert life[:-1] in (["queued"], ["queued", "executing"]), (key, seen)
-            assert life[-1] in messages.TERMINAL, (key, seen)
+    check_lives(pair, final=True)  # a re-sent refused message is refused again
     counted = sum(pair.core.status().rejected.values())
     assert counted >= sum(1 for a in pair.acks if a.status == "rejected")
 

@@ -8,9 +8,7 @@ from typing import Any
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pairing import Pair
-
-from fabric import messages
+from pairing import Pair, check_lives
 
 COMMANDS: list[tuple[str, dict[str, Any]]] = [
     ("arm", {}),
@@ -68,23 +66,6 @@ def motion_flows(pair: Pair) -> list[str]:
     running = pair.core.executor.running
     return [s for (s, i), _ in pair.core.flows.items()
             if s in running and running[s].id == i and running[s].motion]  # fmt: skip
-
-
-def check_lives(pair: Pair, final: bool) -> None:
-    history: dict[tuple[str, str], list[str]] = {}
-    for ack in pair.acks:
-        history.setdefault((ack.source, ack.id), []).append(ack.status)
-    for key, seen in history.items():
-        refused = seen.index("queued") if "queued" in seen else len(seen)
-        assert set(seen[:refused]) <= {"rejected", "expired"}, (key, seen)
-        life = seen[refused:]
-        if not life:
-            continue
-        ended = [s for s in life if s in messages.TERMINAL]
-        assert len(ended) <= 1, (key, seen)
-        assert life[: len(life) - len(ended)] in (["queued"], ["queued", "executing"]), (key, seen)
-        if final:
-            assert ended, (key, seen)
 
 
 @settings(max_examples=60, deadline=None)

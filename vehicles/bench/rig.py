@@ -10,7 +10,6 @@ they publish the executed trace and echo bench pings (``vehicles.agent``).
 from __future__ import annotations
 
 import re
-import socket
 import sys
 import threading
 import time
@@ -24,16 +23,10 @@ import zenoh
 from fabric import keys
 from fabric.client import Client
 from fabric.messages import Status, Telemetry
-from fabric.session import Profile, open_session
+from fabric.session import Profile, free_port, open_session
 from vehicles.bench.child import UAV, Child, ChildError
 
 Mode = Literal["router", "peer"]
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def tcp(port: int) -> str:
