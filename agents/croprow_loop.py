@@ -98,20 +98,12 @@ class CropRowLoop:
             self._perform(self.mission.on_status(status.landed, status.armed))
 
     def _guidance(self, frame: Any) -> Guidance | None:
-        image = frame.image
-        det = croprow.detect_rows(image, self.method, min_confidence=follower.DETECT_MIN_CONFIDENCE)
         alt = self.alt_m
         if getattr(frame, "time_boot_s", None) is not None:
             pos = self.rt.position_at(frame.time_boot_s)
             alt = max(pos.alt_rel_m, 0.3) if pos is not None else alt
-        cam = follower.Camera(
-            width_px=image.shape[1],
-            height_px=image.shape[0],
-            fov_deg=self.fov_deg,
-            tilt_deg=self.tilt_deg,
-            altitude_m=alt,
-        )
-        g = follower.follow(det, cam) if det.found else None
+        camera = (self.fov_deg, self.tilt_deg, alt)
+        det, g, guidance = see(frame.image, camera, self.method)
         self.seq += 1
         if self.seq % 2 == 0:  # half the frames is plenty for viewers
             self.rt.publish(
@@ -120,9 +112,7 @@ class CropRowLoop:
                     self.rt.vehicle, self.seq, det, g, getattr(frame, "time_boot_s", 0.0) or 0.0
                 ),
             )
-        if g is None:
-            return None
-        return Guidance(g.lateral_offset_m, g.heading_error_deg, det.confidence, g.support)
+        return guidance
 
     def _perform(self, effects: list[Any]) -> None:
         for eff in effects:
@@ -153,3 +143,18 @@ class CropRowLoop:
         detail = f"{c.frames} good and {c.bad} bad frames, {c.silences} silences"
         self.rt.publish_state("closed", detail, c.counters(), topic="camera")
         c.close()
+
+
+def see(
+    image: Any, camera: tuple[float, float, float], method: croprow.Method = "default"
+) -> tuple[croprow.RowDetection, follower.Guidance | None, Guidance | None]:
+    """One frame's vision, as the mission takes it (pure; the closed-loop tests use it too):
+    the rows, the follower's guidance towards the centre row, and that guidance for the
+    mission. ``camera``: (vertical field of view, tilt from nadir in degrees, height in m)."""
+    fov_deg, tilt_deg, alt_m = camera
+    det = croprow.detect_rows(image, method, min_confidence=follower.DETECT_MIN_CONFIDENCE)
+    cam = follower.Camera(image.shape[1], image.shape[0], fov_deg, tilt_deg, alt_m)
+    g = follower.follow(det, cam) if det.found else None
+    if g is None:
+        return det, None, None
+    return det, g, Guidance(g.lateral_offset_m, g.heading_error_deg, det.confidence, g.support)

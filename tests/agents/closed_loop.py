@@ -13,7 +13,7 @@ from typing import Any
 
 from pairing import Pair
 
-from agents import croprow, follower
+from agents.croprow_loop import see
 from agents.mission import CropRowMission, Guidance, MissionConfig, Send, StateChange
 from vehicles.config import VehicleConfig
 from vehicles.sim.fieldmodel import FieldSpec, default_field
@@ -35,7 +35,7 @@ class ClosedLoop:
         self.path: list[tuple[float, float, str]] = []
         self.states: list[str] = []
         cam = self.spec.camera
-        self.camera = (cam.width_px, cam.height_px, cam.fov_deg, cam.tilt_deg)
+        self.camera = (cam.fov_deg, cam.tilt_deg)  # the frame's size is the render's
 
     def _perform(self, effects: list[Any]) -> None:
         for eff in effects:
@@ -49,14 +49,10 @@ class ClosedLoop:
     def _frame(self) -> Guidance | None:
         pose = self.pair.sim.pose_at(self.pair.sim.boot_s)
         view = View(north_m=pose.north_m, east_m=pose.east_m, down_m=pose.down_m,
-                    yaw_deg=math.degrees(pose.yaw_rad), tilt_deg=self.camera[3])  # fmt: skip
+                    yaw_deg=math.degrees(pose.yaw_rad), tilt_deg=self.camera[1])  # fmt: skip
         image = self.renderer.render(view).rgb
-        det = croprow.detect_rows(image, min_confidence=follower.DETECT_MIN_CONFIDENCE)
-        w, h, fov, tilt = self.camera
-        cam = follower.Camera(w, h, fov, tilt, max(pose.alt_rel_m, 0.3))
-        g = follower.follow(det, cam) if det.found else None
-        return None if g is None else Guidance(g.lateral_offset_m, g.heading_error_deg,
-                                                det.confidence, g.support)  # fmt: skip
+        fov, tilt = self.camera
+        return see(image, (fov, tilt, max(pose.alt_rel_m, 0.3)))[2]
 
     def run(self, max_s: float = 400.0) -> None:
         p = self.pair
