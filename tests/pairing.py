@@ -15,12 +15,12 @@ from typing import Any
 
 from fabric import messages
 from fabric.messages import Ack, Command
-from vehicles import library  # noqa: F401  (registers the built-in commands)
 from vehicles import mavlink as mav
-from vehicles.config import VehicleConfig
-from vehicles.core import AckPublish, Emit, Executed, MavOut, TelemetryOut, VehicleCore
+from vehicles.agent.commands import library  # noqa: F401  (registers the built-in commands)
+from vehicles.agent.config import VehicleConfig
+from vehicles.agent.core import AckPublish, Emit, Executed, MavOut, TelemetryOut, VehicleCore
+from vehicles.agent.registry import REGISTRY, Registry
 from vehicles.mavlink import MAV_COMP_ID_ONBOARD_COMPUTER, Codec
-from vehicles.registry import REGISTRY, Registry
 from vehicles.sim.config import VehicleConfig as SimConfig
 from vehicles.sim.vehicle import SimVehicle
 

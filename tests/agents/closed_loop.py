@@ -13,9 +13,9 @@ from typing import Any
 
 from pairing import Pair
 
-from agents.croprow_loop import see
-from agents.mission import CropRowMission, Guidance, MissionConfig, Send, StateChange
-from vehicles.config import VehicleConfig
+from agents.croprow.loop import see
+from agents.mission.croprow import CropRowMission, Guidance, MissionConfig, Send, StateChange
+from vehicles.agent.config import VehicleConfig
 from vehicles.sim.fieldmodel import FieldSpec, default_field
 from vehicles.sim.render import Renderer, View
 

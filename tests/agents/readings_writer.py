@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from agents.readings import ReadingStore
+from agents.ndvi.readings import ReadingStore
 from fabric.messages import NdviReading
 
 store = ReadingStore(sys.argv[1])

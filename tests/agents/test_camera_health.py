@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.camera_health import CameraHealth
-from agents.camera_source import Frame, FrameSource, parse_spec
+from agents.camera.health import CameraHealth
+from agents.camera.source import Frame, FrameSource, parse_spec
 
 
 class Script(FrameSource):

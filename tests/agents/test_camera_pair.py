@@ -8,10 +8,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from agents.camera import open_source
-from agents.camera_health import CameraHealth
-from agents.camera_pair import BandPairs
-from agents.camera_source import U8, Frame, LiveSource, parse_spec
+from agents.camera.devices import open_source
+from agents.camera.health import CameraHealth
+from agents.camera.pair import BandPairs
+from agents.camera.source import U8, Frame, LiveSource, parse_spec
 
 
 class Band(LiveSource):

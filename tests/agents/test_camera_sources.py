@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from support import endpoint, free_port
 
-from agents import camera
-from agents.camera import CameraError, Frame, open_source, parse_spec
+from agents.camera import devices as camera
+from agents.camera.devices import CameraError, Frame, open_source, parse_spec
 from fabric import messages
 from fabric.messages import CameraFrame, Pose
 from fabric.session import Profile, open_session

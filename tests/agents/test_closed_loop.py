@@ -11,8 +11,8 @@ import msgspec
 import pytest
 from closed_loop import ClosedLoop
 
-from agents import demo_metrics as dm
-from agents.mission import MissionConfig
+from agents.demo import metrics as dm
+from agents.mission.croprow import MissionConfig
 from vehicles.sim.fieldmodel import FieldGeometry, default_field
 
 

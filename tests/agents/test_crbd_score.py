@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from fieldgen import DATA, Field, render
 
-from agents import crbd
+from agents.bench import crbd
 
 CRBD = DATA / "crbd-train"
 

@@ -10,8 +10,8 @@ from fieldgen import DATA, Field, render
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agents import croprow, hough
-from agents.frame import FrameError
+from agents.vision import croprow, hough
+from agents.vision.frame import FrameError
 
 CASES = {
     "vertical": Field(),

@@ -10,9 +10,9 @@ from fieldgen import Field, render
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents import croprow, follower
-from agents.croprow import CropRow
-from agents.follower import Camera
+from agents.vision import croprow, follower
+from agents.vision.croprow import CropRow
+from agents.vision.follower import Camera
 
 THESIS_CAMERA = Camera(width_px=320, height_px=240, fov_deg=64.0, tilt_deg=15.0, altitude_m=2.0)
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from agents import hough, loess, rowmodel
+from agents.vision import hough, loess, rowmodel
 
 
 def _naive_midpoints(mask: np.ndarray) -> np.ndarray:

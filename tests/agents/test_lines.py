@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agents import lines
+from agents.mission import lines
 
 metres = st.floats(-100.0, 100.0)
 headings = st.floats(0.0, 360.0, exclude_max=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from agents.mission import CropRowMission, Guidance, MissionConfig, Send, StateChange
+from agents.mission.croprow import CropRowMission, Guidance, MissionConfig, Send, StateChange
 
 ROW = Guidance(lateral_offset_m=0.1, heading_error_deg=-2.0)
 

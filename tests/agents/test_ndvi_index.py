@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from agents import ndvi
-from agents.frame import FrameError
+from agents.vision import ndvi
+from agents.vision.frame import FrameError
 
 frames = hnp.arrays(
     np.uint8,

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from rig import VID, Rig
 
-from agents import demo_metrics as dm
-from agents.demo_report import TARGETS, ndvi_errors
+from agents.demo import metrics as dm
+from agents.demo.report import TARGETS, ndvi_errors
 from fabric import keys
 from fabric.messages import NdviReading
 from vehicles.sim.fieldmodel import parse_field

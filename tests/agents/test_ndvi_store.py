@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 from support import Proc, run_uav
 
-from agents.prescription import Curve, Prescription
-from agents.readings import ReadingStore
+from agents.ndvi.prescription import Curve, Prescription
+from agents.ndvi.readings import ReadingStore
 from fabric.messages import NdviReading
 
 

@@ -12,7 +12,7 @@ from functools import cache
 import numpy as np
 import pytest
 
-from agents import croprow, follower
+from agents.vision import croprow, follower
 from vehicles.sim.fieldmodel import FieldGeometry, default_field
 from vehicles.sim.render import Renderer, View
 

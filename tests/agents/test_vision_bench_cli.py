@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from agents import vision_bench
+from agents.bench import vision as vision_bench
 
 
 def _cli(argv: list[str]) -> int:

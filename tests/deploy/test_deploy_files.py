@@ -14,7 +14,7 @@ from support import ROOT
 
 from fabric import node_config
 from fabric.cli import build_parser
-from vehicles import config
+from vehicles.agent import config
 
 DEPLOY = ROOT / "deploy"
 UNITS = sorted((DEPLOY / "systemd").glob("*.service"))

@@ -15,8 +15,8 @@ import pytest
 from sim.test_sim_integration import Client, streams, take_off
 from support import UAV, Proc, endpoint, free_port, run_uav
 
-from agents import ndvi
-from agents.camera import open_source
+from agents.camera.devices import open_source
+from agents.vision import ndvi
 from fabric.messages import CameraFrame, decode
 from fabric.session import Profile, open_session
 from vehicles.sim.camera import (

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents import ndvi
+from agents.vision import ndvi
 from vehicles.sim.fieldmodel import FieldSpec, NdviSpec, Zone
 from vehicles.sim.render import Renderer, View
 

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents import follower, ndvi
-from agents.croprow import CropRow
+from agents.vision import follower, ndvi
+from agents.vision.croprow import CropRow
 from vehicles.sim.fieldmodel import FieldGeometry, FieldSpec, NdviSpec, Zone
 from vehicles.sim.fieldtexture import CLASS_SKY, KIND_CROP
 from vehicles.sim.render import Renderer, View, ground_homography

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import pytest
@@ -556,12 +555,15 @@ def test_server_periodic_seam_and_ports() -> None:
     server = SimServer(vehicles, clock)
     ports = server.bind(0)
     seen: list[float] = []
+    poses: list[float] = []
 
     def frame(now: float) -> None:
-        seen.append(vehicles[0].pose_at(now - vehicles[0].boot_time).time_s)
+        seen.append(now)
+        poses.append(vehicles[0].pose_at(now - vehicles[0].boot_time).time_s)
         if len(seen) == 3:
             server.stop()
 
+    start = clock.now()
     server.every(1.0, frame)
     try:
         server.serve()
@@ -569,6 +571,8 @@ def test_server_periodic_seam_and_ports() -> None:
         server.close()
     assert len(ports) == 2
     assert all(len(p) == 3 for p in ports)
-    assert seen == sorted(seen)
-    gaps = [b - a for a, b in itertools.pairwise(seen)]
-    assert all(gap >= 0.99 for gap in gaps), gaps  # every simulated second, never sooner
+    # the k-th call comes at its simulated second or after it, never sooner (a loaded
+    # machine only makes it later); the pose it reads is never from the future
+    assert all(t >= start + k + 1.0 - 1e-6 for k, t in enumerate(seen)), (start, seen)
+    assert poses == sorted(poses)
+    assert all(p <= t - vehicles[0].boot_time + 1e-6 for p, t in zip(poses, seen, strict=True))

@@ -15,7 +15,7 @@ from pairing import Pair
 
 from fabric import messages
 from vehicles import mavlink as mav
-from vehicles.config import ControllerLoss, VehicleConfig
+from vehicles.agent.config import ControllerLoss, VehicleConfig
 from vehicles.geo import offset_to_latlon
 from vehicles.mavlink import CopterMode
 from vehicles.sim.config import VehicleConfig as SimConfig

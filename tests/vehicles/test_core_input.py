@@ -13,7 +13,7 @@ from pairing import WALL0, Pair, check_lives
 
 from fabric import messages
 from fabric.messages import MAX_PAYLOAD_BYTES, Command
-from vehicles.config import Access, VehicleConfig
+from vehicles.agent.config import Access, VehicleConfig
 
 
 def encode(**fields: Any) -> bytes:

@@ -9,11 +9,11 @@ import pytest
 from pairing import Pair
 
 from fabric.arguments import Args
-from vehicles.config import ControllerLoss, Safety, VehicleConfig
-from vehicles.flow import Context, Flow, Sleep
+from vehicles.agent.config import ControllerLoss, Safety, VehicleConfig
+from vehicles.agent.flow import Context, Flow, Sleep
+from vehicles.agent.registry import REGISTRY, Registry
 from vehicles.geo import offset_to_latlon
 from vehicles.mavlink import CopterMode
-from vehicles.registry import REGISTRY, Registry
 from vehicles.sim.config import VehicleConfig as SimConfig
 from vehicles.sim.vehicle import SimVehicle
 

@@ -7,7 +7,7 @@ from pairing import Pair
 
 from fabric import messages
 from vehicles import mavlink as mav
-from vehicles.config import Rates, VehicleConfig
+from vehicles.agent.config import Rates, VehicleConfig
 
 
 def count(pair: Pair, topic: str, since: int = 0) -> int:

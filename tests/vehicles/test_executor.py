@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vehicles.executor import (
+from vehicles.agent.executor import (
     AckOut,
     Cancel,
     ControllerLost,

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from vehicles import mavlink as mav
-from vehicles.flow import (
+from vehicles.agent.flow import (
     Cmd,
     CmdResult,
     CommandFailed,
@@ -22,7 +22,7 @@ from vehicles.flow import (
     Sleep,
     Until,
 )
-from vehicles.model import AutopilotModel, StatusText
+from vehicles.agent.model import AutopilotModel, StatusText
 
 ARM = mav.MavCmd.COMPONENT_ARM_DISARM
 

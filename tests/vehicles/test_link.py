@@ -8,8 +8,8 @@ from collections.abc import Iterator
 
 import pytest
 
-from vehicles import link
-from vehicles.link import LinkClosedError, TcpTransport, parse_endpoint
+from vehicles.agent import link
+from vehicles.agent.link import LinkClosedError, TcpTransport, parse_endpoint
 
 
 @pytest.fixture

@@ -28,14 +28,13 @@ import json
 import random
 import sys
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 from fabric.errors import ConfigError
 from vehicles.bench import host
 from vehicles.bench.child import Child
 from vehicles.bench.rig import Rig, RigSpec, Traces, run_job
-from vehicles.bench.stats import Summary, as_dict, summarize
+from vehicles.bench.stats import Row, Summary, summarize
 from vehicles.bench.table import render
 
 THESIS_MEAN_MS = 237.82  # the thesis' mean, 1-12 clients, Raspberry Pi 3 (Fig. 39)
@@ -76,35 +75,6 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     p.add_argument("--plot", metavar="FILE.png", help="draw the figure (thesis Fig. 39)")
     p.set_defaults(func=run)
-
-
-@dataclass
-class Row:
-    agents: int
-    messages: int
-    floor: Summary
-    executed: Summary
-    acked: Summary
-    delivered: Summary
-    lost: int = 0  # commands without an executed record or a done ack
-    floor_lost: int = 0
-    thesis: dict[str, Summary] = field(default_factory=dict)  # executed, acked
-
-    @property
-    def ratio(self) -> float:
-        return self.executed.p50 / self.floor.p50 if self.floor.p50 > 0 else float("nan")
-
-    def as_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "agents": self.agents, "messages": self.messages,
-            "executed_ms": as_dict(self.executed), "acked_ms": as_dict(self.acked),
-            "floor_ms": as_dict(self.floor), "ratio_p50": round(self.ratio, 3),
-            "delivered_ms": as_dict(self.delivered),
-            "lost": self.lost, "floor_lost": self.floor_lost,
-        }  # fmt: skip
-        for name, summary in self.thesis.items():
-            out[f"thesis_{name}_ms"] = as_dict(summary)
-        return out
 
 
 class Experiment:

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 if TYPE_CHECKING:
-    from vehicles.bench.latency import Row
+    from vehicles.bench.stats import Row
 
 W, H = 960, 600
 LEFT, RIGHT, TOP, BOTTOM = 90, 230, 50, 70

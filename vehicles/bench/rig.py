@@ -4,7 +4,7 @@ Router mode: a ``uav router`` on a free loopback port; every vehicle agent, prob
 the rig's own session are its clients. Peer mode: no router; each vehicle agent is a
 peer listening on its own port, and the probes and the rig connect to all of them
 (multicast scouting off, as in tests). Vehicle agents run with ``--trace-executed``:
-they publish the executed trace and echo bench pings (``vehicles.agent``).
+they publish the executed trace and echo bench pings (``vehicles.agent.shell``).
 """
 
 from __future__ import annotations

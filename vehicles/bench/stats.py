@@ -1,9 +1,11 @@
-"""Latency summaries: p50, mean and p99 of a sample, in milliseconds."""
+"""Latency summaries: p50, mean and p99 of a sample, in milliseconds; a latency table's row."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
 
 import msgspec
 
@@ -42,3 +44,32 @@ def as_dict(summary: Summary) -> dict[str, float | None]:
         value = getattr(summary, name)
         out[name] = None if math.isnan(value) else round(value, 3)
     return out
+
+
+@dataclass
+class Row:
+    agents: int
+    messages: int
+    floor: Summary
+    executed: Summary
+    acked: Summary
+    delivered: Summary
+    lost: int = 0  # commands without an executed record or a done ack
+    floor_lost: int = 0
+    thesis: dict[str, Summary] = field(default_factory=dict)  # executed, acked
+
+    @property
+    def ratio(self) -> float:
+        return self.executed.p50 / self.floor.p50 if self.floor.p50 > 0 else float("nan")
+
+    def as_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "agents": self.agents, "messages": self.messages,
+            "executed_ms": as_dict(self.executed), "acked_ms": as_dict(self.acked),
+            "floor_ms": as_dict(self.floor), "ratio_p50": round(self.ratio, 3),
+            "delivered_ms": as_dict(self.delivered),
+            "lost": self.lost, "floor_lost": self.floor_lost,
+        }  # fmt: skip
+        for name, summary in self.thesis.items():
+            out[f"thesis_{name}_ms"] = as_dict(summary)
+        return out

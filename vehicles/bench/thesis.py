@@ -32,7 +32,7 @@ from typing import Any
 
 from fabric import messages
 from vehicles import mavlink as mav
-from vehicles.link import parse_endpoint
+from vehicles.agent.link import parse_endpoint
 
 
 @dataclass

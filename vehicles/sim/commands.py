@@ -33,10 +33,10 @@ from vehicles.sim import guided, telemetry
 from vehicles.sim.arming import arming_failure
 from vehicles.sim.mission import MissionItem
 from vehicles.sim.modes import GPS_MODES, SIMULATED_MODES
-from vehicles.sim.tasks import Speeds, Takeoff, Yaw
+from vehicles.sim.tasks import TRAVEL_YAW, GoTo, Speeds, Takeoff, Yaw
 
 if TYPE_CHECKING:
-    from vehicles.sim.vehicle import SimVehicle
+    from vehicles.sim.craft import Craft
 
 LOG = logging.getLogger(__name__)
 MOTOR_CHANNELS = range(1, 5)
@@ -73,7 +73,7 @@ class Args:
         return cls(msg.command, *p, msg.param5, msg.param6, msg.param7, None, link)
 
 
-def handle_command(v: SimVehicle, link: int, msg: Message, now: float) -> None:
+def handle_command(v: Craft, link: int, msg: Message, now: float) -> None:
     """Execute one command and answer it with one COMMAND_ACK (then any follow-ups)."""
     args = Args.from_message(msg, link)
     handler = HANDLERS.get(args.command)
@@ -94,19 +94,19 @@ def ack(command: int, result: MavResult, msg: Message) -> Message:
     )
 
 
-def handle_set_mode(v: SimVehicle, link: int, msg: Message, now: float) -> None:
+def handle_set_mode(v: Craft, link: int, msg: Message, now: float) -> None:
     """SET_MODE: ArduPilot answers it with a COMMAND_ACK whose command is 11."""
     result = _set_mode_common(v, msg.base_mode, msg.custom_mode)
     v.send(link, ack(11, result, msg))
 
 
-def _set_mode_common(v: SimVehicle, base_mode: float, custom_mode: float) -> MavResult:
+def _set_mode_common(v: Craft, base_mode: float, custom_mode: float) -> MavResult:
     if not math.isfinite(base_mode) or not int(base_mode) & ModeFlag.CUSTOM_MODE_ENABLED:
         return MavResult.UNSUPPORTED
     return MavResult.ACCEPTED if set_mode(v, custom_mode) else MavResult.FAILED
 
 
-def set_mode(v: SimVehicle, number: float) -> bool:
+def set_mode(v: Craft, number: float) -> bool:
     """ArduCopter's ``set_mode``: checks (only when armed), then switch."""
     try:
         mode = CopterMode(int(number))
@@ -123,7 +123,7 @@ def set_mode(v: SimVehicle, number: float) -> bool:
     return True
 
 
-def _mode_refusal(v: SimVehicle, mode: CopterMode) -> str | None:
+def _mode_refusal(v: Craft, mode: CopterMode) -> str | None:
     if mode not in SIMULATED_MODES:
         return "not simulated"
     if not v.armed:
@@ -140,7 +140,7 @@ def _mode_refusal(v: SimVehicle, mode: CopterMode) -> str | None:
     return None
 
 
-def _arm_disarm(v: SimVehicle, a: Args, now: float) -> Result:
+def _arm_disarm(v: Craft, a: Args, now: float) -> Result:
     if a.p1 == 1.0:
         if v.armed:
             return _OK
@@ -161,7 +161,7 @@ def _arm_disarm(v: SimVehicle, a: Args, now: float) -> Result:
     return MavResult.UNSUPPORTED, []
 
 
-def _takeoff(v: SimVehicle, a: Args, now: float) -> Result:
+def _takeoff(v: Craft, a: Args, now: float) -> Result:
     if a.frame is not None and a.frame not in RELATIVE_FRAMES:
         return MavResult.DENIED, []
     n, e, d = v.airframe.est_ned
@@ -175,18 +175,18 @@ def _takeoff(v: SimVehicle, a: Args, now: float) -> Result:
     return _OK
 
 
-def _mode_command(mode: CopterMode) -> Callable[[SimVehicle, Args, float], Result]:
-    def handler(v: SimVehicle, a: Args, now: float) -> Result:
+def _mode_command(mode: CopterMode) -> Callable[[Craft, Args, float], Result]:
+    def handler(v: Craft, a: Args, now: float) -> Result:
         return (MavResult.ACCEPTED if set_mode(v, mode) else MavResult.FAILED), []
 
     return handler
 
 
-def _do_set_mode(v: SimVehicle, a: Args, now: float) -> Result:
+def _do_set_mode(v: Craft, a: Args, now: float) -> Result:
     return _set_mode_common(v, a.p1, a.p2), []
 
 
-def _mission_start(v: SimVehicle, a: Args, now: float) -> Result:
+def _mission_start(v: Craft, a: Args, now: float) -> Result:
     if a.p1 != 0.0 or a.p2 != 0.0:
         return MavResult.DENIED, []
     if not set_mode(v, CopterMode.AUTO):
@@ -197,7 +197,7 @@ def _mission_start(v: SimVehicle, a: Args, now: float) -> Result:
     return _OK
 
 
-def change_speed(v: SimVehicle, kind: float, speed: float) -> MavResult:
+def change_speed(v: Craft, kind: float, speed: float) -> MavResult:
     if not (math.isfinite(speed) and speed > 0.0):
         return MavResult.DENIED
     try:
@@ -216,13 +216,11 @@ def change_speed(v: SimVehicle, kind: float, speed: float) -> MavResult:
     return MavResult.ACCEPTED
 
 
-def _change_speed(v: SimVehicle, a: Args, now: float) -> Result:
+def _change_speed(v: Craft, a: Args, now: float) -> Result:
     return change_speed(v, a.p1, a.p2), []
 
 
-def condition_yaw(
-    v: SimVehicle, angle: float, rate: float, direction: float, rel: float
-) -> MavResult:
+def condition_yaw(v: Craft, angle: float, rate: float, direction: float, rel: float) -> MavResult:
     if not (0.0 <= angle <= 360.0 and rel in (0.0, 1.0) and math.isfinite(rate)):
         return MavResult.FAILED
     slew = math.radians(rate) if rate > 0.0 else None
@@ -235,11 +233,11 @@ def condition_yaw(
     return MavResult.ACCEPTED
 
 
-def _condition_yaw(v: SimVehicle, a: Args, now: float) -> Result:
+def _condition_yaw(v: Craft, a: Args, now: float) -> Result:
     return condition_yaw(v, a.p1, a.p2, a.p3, a.p4), []
 
 
-def set_servo(v: SimVehicle, channel: float, pwm: float) -> MavResult:
+def set_servo(v: Craft, channel: float, pwm: float) -> MavResult:
     if not (math.isfinite(channel) and math.isfinite(pwm)) or not 1 <= channel <= 16:
         return MavResult.FAILED
     if int(channel) in MOTOR_CHANNELS or not 0 <= pwm <= 65535:
@@ -248,22 +246,22 @@ def set_servo(v: SimVehicle, channel: float, pwm: float) -> MavResult:
     return MavResult.ACCEPTED
 
 
-def _set_servo(v: SimVehicle, a: Args, now: float) -> Result:
+def _set_servo(v: Craft, a: Args, now: float) -> Result:
     return set_servo(v, a.p1, a.p2), []
 
 
-def sprayer(v: SimVehicle, on: float) -> MavResult:
+def sprayer(v: Craft, on: float) -> MavResult:
     if not v.cfg.sprayer_enabled:
         return MavResult.FAILED
     v.sprayer_on = on == 1.0
     return MavResult.ACCEPTED
 
 
-def _sprayer(v: SimVehicle, a: Args, now: float) -> Result:
+def _sprayer(v: Craft, a: Args, now: float) -> Result:
     return sprayer(v, a.p1), []
 
 
-def point_gimbal(v: SimVehicle, pitch: float, yaw: float) -> MavResult:
+def point_gimbal(v: Craft, pitch: float, yaw: float) -> MavResult:
     """Aim the camera; NaN leaves an axis as it is (MAVLink gimbal manager v2)."""
     low, high = GIMBAL_PITCH_RANGE_DEG
     if math.isfinite(pitch):
@@ -273,11 +271,11 @@ def point_gimbal(v: SimVehicle, pitch: float, yaw: float) -> MavResult:
     return MavResult.ACCEPTED
 
 
-def _gimbal_pitchyaw(v: SimVehicle, a: Args, now: float) -> Result:
+def _gimbal_pitchyaw(v: Craft, a: Args, now: float) -> Result:
     return point_gimbal(v, a.p1, a.p2), []
 
 
-def _mount_control(v: SimVehicle, a: Args, now: float) -> Result:
+def _mount_control(v: Craft, a: Args, now: float) -> Result:
     return point_gimbal(v, a.p1, a.p3), []
 
 
@@ -286,7 +284,7 @@ def _message_id(value: float) -> int:
     return int(value) if math.isfinite(value) and 0 <= value < (1 << 24) else -1
 
 
-def _set_message_interval(v: SimVehicle, a: Args, now: float) -> Result:
+def _set_message_interval(v: Craft, a: Args, now: float) -> Result:
     msgid, interval_us = _message_id(a.p1), a.p2
     if msgid not in telemetry.BUILDERS and msgid not in telemetry.SILENT:
         v.text(Severity.INFO, f"No ap_message for mavlink id ({msgid})")
@@ -300,7 +298,7 @@ def _set_message_interval(v: SimVehicle, a: Args, now: float) -> Result:
     return _OK
 
 
-def _get_message_interval(v: SimVehicle, a: Args, now: float) -> Result:
+def _get_message_interval(v: Craft, a: Args, now: float) -> Result:
     msgid = _message_id(a.p1)
     known = msgid in telemetry.BUILDERS or msgid in telemetry.SILENT
     if not known:
@@ -310,7 +308,7 @@ def _get_message_interval(v: SimVehicle, a: Args, now: float) -> Result:
     return _OK[0], [message("MESSAGE_INTERVAL", message_id=msgid, interval_us=us)]
 
 
-def _request_message(v: SimVehicle, a: Args, now: float) -> Result:
+def _request_message(v: Craft, a: Args, now: float) -> Result:
     msgid = _message_id(a.p1)
     if msgid not in telemetry.BUILDERS:
         return MavResult.FAILED, []
@@ -318,22 +316,22 @@ def _request_message(v: SimVehicle, a: Args, now: float) -> Result:
     return _OK[0], [] if msg is None else [msg]
 
 
-def _home(v: SimVehicle, a: Args, now: float) -> Result:
+def _home(v: Craft, a: Args, now: float) -> Result:
     msg = telemetry.home_position(v)
     return (MavResult.FAILED, []) if msg is None else (MavResult.ACCEPTED, [msg])
 
 
-def _capabilities(v: SimVehicle, a: Args, now: float) -> Result:
+def _capabilities(v: Craft, a: Args, now: float) -> Result:
     return _OK[0], [telemetry.autopilot_version(v)]
 
 
-def _reposition(v: SimVehicle, a: Args, now: float) -> Result:
+def _reposition(v: Craft, a: Args, now: float) -> Result:
     if a.frame is None:
         return MavResult.UNSUPPORTED, []  # ArduPilot takes DO_REPOSITION as COMMAND_INT only
-    return guided.reposition(v, a, now), []
+    return reposition(v, a, now), []
 
 
-def _pause_continue(v: SimVehicle, a: Args, now: float) -> Result:
+def _pause_continue(v: Craft, a: Args, now: float) -> Result:
     if a.p1 == 0.0 and v.ctl.mode in (CopterMode.GUIDED, CopterMode.AUTO):
         guided.hold(v)
         return _OK
@@ -343,7 +341,7 @@ def _pause_continue(v: SimVehicle, a: Args, now: float) -> Result:
     return MavResult.FAILED if a.p1 in (0.0, 1.0) else MavResult.DENIED, []
 
 
-def battery_failsafe(v: SimVehicle, level: str) -> None:
+def battery_failsafe(v: Craft, level: str) -> None:
     """BATT_FS_LOW_ACT / BATT_FS_CRT_ACT: RTL or LAND when flying, disarm on the ground."""
     b = v.battery
     v.text(
@@ -362,7 +360,7 @@ def battery_failsafe(v: SimVehicle, level: str) -> None:
         v.enter_mode(mode)
 
 
-def run_mission_do(v: SimVehicle, item: MissionItem) -> None:
+def run_mission_do(v: Craft, item: MissionItem) -> None:
     """A DO_/CONDITION_ item reached by AUTO: run it as the command would run."""
     a = Args(item.command, item.param1, item.param2, item.param3, item.param4, 0, 0, item.z, 2)
     handler = HANDLERS.get(item.command)
@@ -370,7 +368,7 @@ def run_mission_do(v: SimVehicle, item: MissionItem) -> None:
         handler(v, a, v.sim_time)
 
 
-HANDLERS: dict[int, Callable[[SimVehicle, Args, float], Result]] = {
+HANDLERS: dict[int, Callable[[Craft, Args, float], Result]] = {
     MavCmd.COMPONENT_ARM_DISARM: _arm_disarm,
     MavCmd.NAV_TAKEOFF: _takeoff,
     MavCmd.NAV_LAND: _mode_command(CopterMode.LAND),
@@ -402,3 +400,20 @@ MISSION_DO = frozenset(
         MavCmd.DO_MOUNT_CONTROL,
     }
 )
+
+
+def reposition(v: Craft, a: Args, now: float) -> MavResult:
+    """DO_REPOSITION (COMMAND_INT): go to a location in GUIDED (bit 1 of param2 switches)."""
+    change_mode = int(a.p2) & 1 if math.isfinite(a.p2) else 0
+    if v.ctl.mode != CopterMode.GUIDED and not change_mode:
+        return MavResult.DENIED
+    frame = a.frame if a.frame is not None else MavFrame.GLOBAL_RELATIVE_ALT
+    point = guided.global_point(v, a.x, a.y, a.z, frame)
+    if point is None:
+        return MavResult.DENIED
+    if v.ctl.mode != CopterMode.GUIDED and not set_mode(v, CopterMode.GUIDED):
+        return MavResult.FAILED
+    if v.ctl.land_complete:
+        return MavResult.FAILED
+    v.ctl.set_task(GoTo(point=point, radius_m=0.0, yaw=TRAVEL_YAW))
+    return MavResult.ACCEPTED

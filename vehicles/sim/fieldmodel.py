@@ -34,7 +34,7 @@ ndvi       the ground-truth index map: ``crop`` (outside every zone), ``soil``, 
            ``zones`` [{``name``, ``ndvi``, ``rect`` [s0, y0, s1, y1] | ``polygon``
            [[s, y], ...]}] (later zones win; they set the crop plants' value)
 camera     ``width_px``, ``height_px``, ``fov_deg`` (along the image height, as
-           ``agents.follower.Camera``), ``tilt_deg`` (forward from nadir), ``stabilised``
+           ``agents.vision.follower.Camera``), ``tilt_deg`` (forward from nadir), ``stabilised``
            (a gimbal cancels roll and pitch), ``follow_gimbal`` (tilt = 90 + gimbal pitch),
            ``noise`` (RGB sensor noise, std dev in grey levels)
 ========== ==================================================================================

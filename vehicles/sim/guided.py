@@ -24,7 +24,6 @@ from vehicles.mavlink import (
     VELOCITY_IGNORE,
     CopterMode,
     MavFrame,
-    MavResult,
     Message,
     TypeMask,
 )
@@ -32,8 +31,7 @@ from vehicles.sim.physics import Vec3
 from vehicles.sim.tasks import TRAVEL_YAW, GoTo, Hold, PosVel, Task, Velocity, Yaw
 
 if TYPE_CHECKING:
-    from vehicles.sim.commands import Args
-    from vehicles.sim.vehicle import SimVehicle
+    from vehicles.sim.craft import Craft
 
 LOG = logging.getLogger(__name__)
 LOCAL_FRAMES = frozenset(
@@ -52,7 +50,7 @@ RELATIVE_FRAMES = frozenset(
 MAX_VELOCITY_M_S = 1000.0
 
 
-def hold(v: SimVehicle) -> None:
+def hold(v: Craft) -> None:
     """ArduCopter's ``mode_guided.init(true)``: stop and hold the stopping point."""
     if not v.ctl.land_complete:
         v.ctl.set_task(Hold(point=v.ctl.stopping_point(v.airframe)))
@@ -62,7 +60,7 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(x) for x in values)
 
 
-def handle_target(v: SimVehicle, msg: Message, now: float) -> None:
+def handle_target(v: Craft, msg: Message, now: float) -> None:
     """Apply a SET_POSITION_TARGET_* message (no reply, as in ArduCopter)."""
     if v.ctl.mode != CopterMode.GUIDED or v.ctl.land_complete or not v.armed:
         return
@@ -88,7 +86,7 @@ def handle_target(v: SimVehicle, msg: Message, now: float) -> None:
     v.ctl.set_task(task)
 
 
-def _local_point(v: SimVehicle, msg: Message, mask: int) -> Vec3 | None:
+def _local_point(v: Craft, msg: Message, mask: int) -> Vec3 | None:
     if mask & POSITION_IGNORE or not _finite(msg.x, msg.y, msg.z):
         return None
     n, e, d = msg.x, msg.y, msg.z
@@ -100,7 +98,7 @@ def _local_point(v: SimVehicle, msg: Message, mask: int) -> Vec3 | None:
     return n, e, d
 
 
-def global_point(v: SimVehicle, lat: float, lon: float, alt: float, frame: int) -> Vec3 | None:
+def global_point(v: Craft, lat: float, lon: float, alt: float, frame: int) -> Vec3 | None:
     """NED point of a global location, or None for a bad location or frame."""
     if not _finite(lat, lon, alt) or abs(lat) > 90.0 or abs(lon) > 180.0:
         return None
@@ -113,13 +111,13 @@ def global_point(v: SimVehicle, lat: float, lon: float, alt: float, frame: int) 
     return v.frame.to_ned(lat, lon, alt_amsl)
 
 
-def _global_point(v: SimVehicle, msg: Message, mask: int) -> Vec3 | None:
+def _global_point(v: Craft, msg: Message, mask: int) -> Vec3 | None:
     if mask & POSITION_IGNORE:
         return None
     return global_point(v, msg.lat_int / 1e7, msg.lon_int / 1e7, msg.alt, msg.coordinate_frame)
 
 
-def _velocity(v: SimVehicle, msg: Message, mask: int, body: bool) -> Vec3 | None:
+def _velocity(v: Craft, msg: Message, mask: int, body: bool) -> Vec3 | None:
     if mask & VELOCITY_IGNORE:
         return None
     vel = (msg.vx, msg.vy, msg.vz)
@@ -131,7 +129,7 @@ def _velocity(v: SimVehicle, msg: Message, mask: int, body: bool) -> Vec3 | None
     return vel
 
 
-def _task(v: SimVehicle, point: Vec3 | None, vel: Vec3 | None, now: float) -> Task | None:
+def _task(v: Craft, point: Vec3 | None, vel: Vec3 | None, now: float) -> Task | None:
     timeout = v.cfg.guided_timeout_s
     if vel is not None and not _finite(*vel):
         return None
@@ -144,29 +142,10 @@ def _task(v: SimVehicle, point: Vec3 | None, vel: Vec3 | None, now: float) -> Ta
     return None  # acceleration-only targets are not simulated
 
 
-def _yaw(v: SimVehicle, msg: Message, mask: int, body: bool) -> Yaw:
+def _yaw(v: Craft, msg: Message, mask: int, body: bool) -> Yaw:
     if not mask & TypeMask.YAW_IGNORE and _finite(msg.yaw):
         heading = msg.yaw + (v.airframe.yaw_rad if body else 0.0)
         return Yaw("fixed", heading)
     if not mask & TypeMask.YAW_RATE_IGNORE and _finite(msg.yaw_rate):
         return Yaw("rate", msg.yaw_rate)
     return TRAVEL_YAW
-
-
-def reposition(v: SimVehicle, a: Args, now: float) -> MavResult:
-    """DO_REPOSITION (COMMAND_INT): go to a location in GUIDED (bit 1 of param2 switches)."""
-    from vehicles.sim.commands import set_mode  # noqa: PLC0415  (mutual import)
-
-    change_mode = int(a.p2) & 1 if math.isfinite(a.p2) else 0
-    if v.ctl.mode != CopterMode.GUIDED and not change_mode:
-        return MavResult.DENIED
-    frame = a.frame if a.frame is not None else MavFrame.GLOBAL_RELATIVE_ALT
-    point = global_point(v, a.x, a.y, a.z, frame)
-    if point is None:
-        return MavResult.DENIED
-    if v.ctl.mode != CopterMode.GUIDED and not set_mode(v, CopterMode.GUIDED):
-        return MavResult.FAILED
-    if v.ctl.land_complete:
-        return MavResult.FAILED
-    v.ctl.set_task(GoTo(point=point, radius_m=0.0, yaw=TRAVEL_YAW))
-    return MavResult.ACCEPTED

@@ -1,6 +1,6 @@
 """The simulated camera: what a camera at a pose sees of the field, and the truth under it.
 
-Camera model (the line follower's, ``agents.follower``)
+Camera model (the line follower's, ``agents.vision.follower``)
 ------------------------------------------------------
 A pinhole camera, square pixels, principal point at the image centre ``((W-1)/2,
 (H-1)/2)``, focal length ``f = (H/2) / tan(fov/2)`` (``fov_deg`` is along the image
@@ -30,9 +30,9 @@ Truth of a frame (``Renderer.truth``)
 The class map is warped with the same homography and interpolation as the NoIR frame, so
 pixel for pixel it names the texel the NoIR pixel came from; the class's index is the
 field's ``ndvi`` value. ``FootprintTruth.mean`` is the mean true index over every pixel of
-the frame: what ``agents.ndvi.index_stats(nir_frame, "gndvi")`` (or ``"infragram"``)
+the frame: what ``agents.vision.ndvi.index_stats(nir_frame, "gndvi")`` (or ``"infragram"``)
 computes on the frame, within ``max_pair_error`` (no NoIR pixel has a zero denominator),
-and ``agents.ndvi.ndvi_stats(nir_frame[..., 2], red)`` alike.
+and ``agents.vision.ndvi.ndvi_stats(nir_frame[..., 2], red)`` alike.
 ``crop_mean`` / ``vegetation_mean`` restrict it to crop (or crop and weed) pixels, and
 ``mean_above(t)`` to pixels whose true index exceeds ``t`` (the agent's vegetation mask).
 """

@@ -26,7 +26,7 @@ from vehicles.sim.modes import GPS_MODES
 from vehicles.sim.tasks import Velocity
 
 if TYPE_CHECKING:
-    from vehicles.sim.vehicle import SimVehicle
+    from vehicles.sim.craft import Craft
 
 SENSORS = (
     SysSensor.GYRO
@@ -51,7 +51,7 @@ CAPABILITIES = 0xFBEF  # MISSION_FLOAT/INT, COMMAND_INT, SET_POSITION_TARGET_*, 
 UINT16_MAX = 0xFFFF
 
 
-def heartbeat(v: SimVehicle) -> Message:
+def heartbeat(v: Craft) -> Message:
     base = ModeFlag.CUSTOM_MODE_ENABLED | ModeFlag.STABILIZE_ENABLED
     base |= ModeFlag.MANUAL_INPUT_ENABLED
     if v.ctl.mode in GPS_MODES:
@@ -73,7 +73,7 @@ def heartbeat(v: SimVehicle) -> Message:
     )
 
 
-def sys_status(v: SimVehicle) -> Message:
+def sys_status(v: Craft) -> Message:
     health = SENSORS
     if not v.gps_fix:
         health &= ~SysSensor.GPS
@@ -93,7 +93,7 @@ def sys_status(v: SimVehicle) -> Message:
     )
 
 
-def _global(v: SimVehicle) -> tuple[int, int, float]:
+def _global(v: Craft) -> tuple[int, int, float]:
     """Estimated lat/lon (1e7) and AMSL altitude; zeros before the EKF has a position."""
     if not v.position_ok:
         return 0, 0, 0.0
@@ -101,11 +101,11 @@ def _global(v: SimVehicle) -> tuple[int, int, float]:
     return round(lat * 1e7), round(lon * 1e7), alt
 
 
-def _heading_cdeg(v: SimVehicle) -> int:
+def _heading_cdeg(v: Craft) -> int:
     return round(math.degrees(v.airframe.yaw_rad) % 360.0 * 100) % 36000
 
 
-def gps_raw_int(v: SimVehicle) -> Message:
+def gps_raw_int(v: Craft) -> Message:
     if not v.gps_fix:
         return message("GPS_RAW_INT", time_usec=v.time_boot_ms * 1000, fix_type=GpsFix.NO_FIX)
     lat, lon, alt = v.frame.to_global(*v.airframe.est_ned)
@@ -131,7 +131,7 @@ def gps_raw_int(v: SimVehicle) -> Message:
     )
 
 
-def global_position_int(v: SimVehicle) -> Message:
+def global_position_int(v: Craft) -> Message:
     lat, lon, alt = _global(v)
     vn, ve, vd = v.airframe.vel_ned
     rel = v.frame.alt_m - v.airframe.est_ned[2] - v.home[2]
@@ -149,7 +149,7 @@ def global_position_int(v: SimVehicle) -> Message:
     )
 
 
-def local_position_ned(v: SimVehicle) -> Message | None:
+def local_position_ned(v: Craft) -> Message | None:
     if not v.position_ok:
         return None
     n, e, d = v.airframe.est_ned
@@ -166,7 +166,7 @@ def local_position_ned(v: SimVehicle) -> Message | None:
     )
 
 
-def attitude(v: SimVehicle) -> Message:
+def attitude(v: Craft) -> Message:
     af = v.airframe
     return message(
         "ATTITUDE",
@@ -178,7 +178,7 @@ def attitude(v: SimVehicle) -> Message:
     )
 
 
-def vfr_hud(v: SimVehicle) -> Message:
+def vfr_hud(v: Craft) -> Message:
     vn, ve, vd = v.airframe.vel_ned
     wn, we = v.airframe.wind_ne
     _, _, alt = _global(v)
@@ -193,7 +193,7 @@ def vfr_hud(v: SimVehicle) -> Message:
     )
 
 
-def battery_status(v: SimVehicle) -> Message:
+def battery_status(v: Craft) -> Message:
     b = v.battery
     charge = {"ok": 1, "low": 2, "critical": 3}[b.level]
     return message(
@@ -208,7 +208,7 @@ def battery_status(v: SimVehicle) -> Message:
     )
 
 
-def home_position(v: SimVehicle) -> Message | None:
+def home_position(v: Craft) -> Message | None:
     if not v.home_set:
         return None
     lat, lon, alt = v.home
@@ -226,7 +226,7 @@ def home_position(v: SimVehicle) -> Message | None:
     )
 
 
-def landed_state(v: SimVehicle) -> LandedState:
+def landed_state(v: Craft) -> LandedState:
     if v.ctl.land_complete and not v.ctl.taking_off:
         return LandedState.ON_GROUND
     if v.ctl.landing:
@@ -236,11 +236,11 @@ def landed_state(v: SimVehicle) -> LandedState:
     return LandedState.IN_AIR
 
 
-def extended_sys_state(v: SimVehicle) -> Message:
+def extended_sys_state(v: Craft) -> Message:
     return message("EXTENDED_SYS_STATE", vtol_state=0, landed_state=landed_state(v))
 
 
-def mission_current(v: SimVehicle) -> Message:
+def mission_current(v: Craft) -> Message:
     count = v.mission.count
     if count <= 1:
         state = MissionState.NO_MISSION
@@ -257,17 +257,17 @@ def mission_current(v: SimVehicle) -> Message:
     )
 
 
-def servo_output_raw(v: SimVehicle) -> Message:
+def servo_output_raw(v: Craft) -> Message:
     fields = {f"servo{i + 1}_raw": pwm for i, pwm in enumerate(v.servos)}
     return message("SERVO_OUTPUT_RAW", time_usec=(v.time_boot_ms * 1000) & 0xFFFFFFFF, **fields)
 
 
-def system_time(v: SimVehicle) -> Message:
+def system_time(v: Craft) -> Message:
     unix_us = round((v.cfg.epoch_s + v.boot_s) * 1e6) if v.gps_fix else 0
     return message("SYSTEM_TIME", time_unix_usec=unix_us, time_boot_ms=v.time_boot_ms)
 
 
-def ekf_status_report(v: SimVehicle) -> Message:
+def ekf_status_report(v: Craft) -> Message:
     flags = EKF_GOOD if v.position_ok else EKF_NO_POSITION
     return message(
         "EKF_STATUS_REPORT",
@@ -279,7 +279,7 @@ def ekf_status_report(v: SimVehicle) -> Message:
     )
 
 
-def position_target_global_int(v: SimVehicle) -> Message | None:
+def position_target_global_int(v: Craft) -> Message | None:
     task = v.ctl.task
     point = task.target() if task is not None and v.ctl.mode in GPS_MODES else None
     if point is None:
@@ -296,7 +296,7 @@ def position_target_global_int(v: SimVehicle) -> Message | None:
     )
 
 
-def position_target_local_ned(v: SimVehicle) -> Message | None:
+def position_target_local_ned(v: Craft) -> Message | None:
     task = v.ctl.task
     if task is None or v.ctl.mode != CopterMode.GUIDED:
         return None
@@ -319,7 +319,7 @@ def position_target_local_ned(v: SimVehicle) -> Message | None:
     )
 
 
-def gimbal_attitude(v: SimVehicle) -> Message:
+def gimbal_attitude(v: Craft) -> Message:
     pitch, yaw = math.radians(v.gimbal_pitch_deg), math.radians(v.gimbal_yaw_deg)
     cp, sp, cy, sy = math.cos(pitch / 2), math.sin(pitch / 2), math.cos(yaw / 2), math.sin(yaw / 2)
     nan = float("nan")
@@ -337,7 +337,7 @@ def gimbal_attitude(v: SimVehicle) -> Message:
     )
 
 
-def autopilot_version(v: SimVehicle) -> Message:
+def autopilot_version(v: Craft) -> Message:
     return message(
         "AUTOPILOT_VERSION",
         capabilities=CAPABILITIES,
@@ -349,7 +349,7 @@ def autopilot_version(v: SimVehicle) -> Message:
     )
 
 
-BUILDERS: dict[int, Callable[[SimVehicle], Message | None]] = {
+BUILDERS: dict[int, Callable[[Craft], Message | None]] = {
     MsgId.HEARTBEAT: heartbeat,
     MsgId.SYS_STATUS: sys_status,
     MsgId.SYSTEM_TIME: system_time,
@@ -378,7 +378,7 @@ SILENT = frozenset(
 )  # fmt: skip
 
 
-def build(v: SimVehicle, msgid: int) -> Message | None:
+def build(v: Craft, msgid: int) -> Message | None:
     """The message ``msgid`` now, or None when ArduCopter would not send it now."""
     builder = BUILDERS.get(msgid)
     return None if builder is None else builder(v)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 import math
 import random
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from vehicles.geo import LocalFrame
 from vehicles.mavlink import (
@@ -39,11 +39,11 @@ from vehicles.sim import commands, guided, telemetry
 from vehicles.sim.auto import Current, DoCommand, Finished, MissionRunner, Note, Reached, Text
 from vehicles.sim.battery import Battery
 from vehicles.sim.config import VehicleConfig
+from vehicles.sim.craft import Link
 from vehicles.sim.mission import MissionStore, home_item
 from vehicles.sim.modes import Event, FlightController
 from vehicles.sim.physics import Airframe, Limits
 from vehicles.sim.pose import Pose, PoseHistory
-from vehicles.sim.streams import LinkStreams
 
 LOG = logging.getLogger(__name__)
 LINKS = 3
@@ -69,14 +69,6 @@ class Send:
 
     link: int
     data: bytes
-
-
-@dataclass
-class Link:
-    codec: Codec
-    streams: LinkStreams = field(default_factory=LinkStreams)
-    connected: bool = False
-    active: bool = False
 
 
 @dataclass

@@ -1,0 +1,1 @@
+"""The crop-row agent: follow crop rows with the camera, flying the thesis mission."""

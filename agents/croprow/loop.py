@@ -1,0 +1,182 @@
+"""The crop-row agent's loop: frames → rows → guidance → the mission → commands.
+
+One thread: it reads frames with a short timeout (so the mission's timers run when the
+camera is silent), hands acks, telemetry and liveliness to the mission and performs its
+effects. Vision is pure (``agents.vision.croprow``, ``agents.vision.follower``); the mission
+is sans-IO.
+Frames pass ``agents.camera.health.CameraHealth`` first: a bad frame (undecodable, or of
+another size) never reaches the mission, and each change of the camera's condition is
+logged and published on ``uav/<id>/data/croprow/camera``. The mission's state changes go
+to ``uav/<id>/data/croprow/state``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import logging
+import queue
+import time
+from typing import Any
+
+from agents.camera.health import CameraHealth
+from agents.mission.croprow import CropRowMission, Guidance, MissionConfig, Send, StateChange
+from agents.runtime import AgentRuntime
+from agents.vision import croprow, follower
+from fabric.messages import Ack, CropRowDetection, RowLine
+
+log = logging.getLogger(__name__)
+FRAME_TIMEOUT_S = 0.05
+WAIT_VEHICLE_S = 30.0  # for the vehicle's first position before the mission starts
+
+
+class CropRowLoop:
+    def __init__(self, rt: AgentRuntime, source: Any, args: argparse.Namespace) -> None:
+        self.rt = rt
+        self.camera = CameraHealth(source, window_s=min(args.camera_timeout, 1.0))
+        self.method: croprow.Method = args.method
+        self.fov_deg, self.tilt_deg = args.fov, args.tilt
+        self.alt_m = args.alt
+        self.mission = CropRowMission(
+            MissionConfig(
+                takeoff_alt_m=args.alt,
+                speed_m_s=args.speed,
+                row_spacing_m=args.spacing,
+                rows=args.rows,
+                first_shift=args.first_shift,
+                row_heading_deg=args.row_heading,
+                camera_timeout_s=args.camera_timeout,
+                hold_timeout_s=args.hold_timeout,
+            )
+        )
+        self.acks: queue.SimpleQueue[tuple[str, Ack]] = queue.SimpleQueue()
+        self.seq = 0
+        self.aborted = ""  # why the mission flew RTL from a hold (a safe state, not the end)
+        self._last: tuple[str, str] = ("idle", "")
+
+    def clock(self) -> float:
+        """The mission's clock: the wall clock. Its row logic is in metres, so only the
+        camera and hold timeouts use it, and those must not trip on a CPU hiccup of a
+        loaded machine, which the simulation's ``--speedup`` would magnify."""
+        return time.monotonic()
+
+    def run(self) -> None:
+        self.rt.mission_started = False
+        deadline = time.monotonic() + WAIT_VEHICLE_S
+        while self.rt.snapshot()[0] is None and time.monotonic() < deadline:
+            if self.rt.stop.wait(0.1):
+                return
+        self._perform(self.mission.start(self.clock()))
+        while not self.rt.stop.is_set() and self.mission.state != "done":
+            frame = self.camera.read(FRAME_TIMEOUT_S)
+            now = self.clock()
+            report = self.camera.poll(now)
+            if report is not None:
+                self.rt.publish_state(report.state, report.detail, report.counters, topic="camera")
+                self.mission.on_camera(report.detail if report.state == "bad" else None)
+            self._inputs(now)
+            if frame is not None:
+                self._perform(self.mission.on_frame(self._guidance(frame), now))
+            self._perform(self.mission.tick(now))
+
+    def _inputs(self, now: float) -> None:
+        while True:
+            try:
+                tag, ack = self.acks.get_nowait()
+            except queue.Empty:
+                break
+            self._perform(self.mission.on_ack(tag, ack.status, ack.detail, now))
+        for online in self.rt.vehicle_events():
+            self._perform(self.mission.on_vehicle(online, now))
+        position, status = self.rt.snapshot()
+        if position is not None:
+            self.mission.on_position(
+                position.north_m, position.east_m, position.alt_rel_m, position.heading_deg
+            )
+            self.alt_m = max(position.alt_rel_m, 0.3)
+        if status is not None:
+            self._perform(self.mission.on_status(status.landed, status.armed))
+
+    def _guidance(self, frame: Any) -> Guidance | None:
+        alt = self.alt_m
+        if getattr(frame, "time_boot_s", None) is not None:
+            pos = self.rt.position_at(frame.time_boot_s)
+            alt = max(pos.alt_rel_m, 0.3) if pos is not None else alt
+        camera = (self.fov_deg, self.tilt_deg, alt)
+        det, g, guidance = see(frame.image, camera, self.method)
+        self.seq += 1
+        if self.seq % 2 == 0:  # half the frames is plenty for viewers
+            self.rt.publish(
+                "rows",
+                detection_message(
+                    self.rt.vehicle, self.seq, det, g, getattr(frame, "time_boot_s", 0.0) or 0.0
+                ),
+            )
+        return guidance
+
+    def _perform(self, effects: list[Any]) -> None:
+        for eff in effects:
+            if isinstance(eff, Send):
+                handle = self.rt.client.send(self.rt.vehicle, eff.name, eff.args, ttl_s=eff.ttl_s)
+                handle.add_done_callback(functools.partial(self._acked, eff.tag))
+            elif isinstance(eff, StateChange):
+                if eff.state == "rtl" and self._last[0] == "hold" and not self.aborted:
+                    self.aborted = f"{self._last[1]}; then {eff.detail}"
+                self._last = (eff.state, eff.detail)
+                if eff.state == "search":
+                    self.rt.mission_started = True  # airborne: landing from now on ends it
+                log.info("%s: %s (%s)", self.rt.name, eff.state, eff.detail)
+                self.rt.publish_state(eff.state, eff.detail, vars(self.mission.counters))
+
+    def _acked(self, tag: str, ack: Ack) -> None:
+        self.acks.put((tag, ack))  # on a zenoh thread: hand over
+
+    def outcome(self) -> str:
+        """One sentence: how the mission ended (or where it stopped)."""
+        state, detail = self._last
+        if self.aborted:
+            return f"aborted to a safe landing ({self.aborted}), now {state}"
+        return f"{state}: {detail}" if detail else state
+
+    def close(self) -> None:
+        c = self.camera
+        detail = f"{c.frames} good and {c.bad} bad frames, {c.silences} silences"
+        self.rt.publish_state("closed", detail, c.counters(), topic="camera")
+        c.close()
+
+
+def see(
+    image: Any, camera: tuple[float, float, float], method: croprow.Method = "default"
+) -> tuple[croprow.RowDetection, follower.Guidance | None, Guidance | None]:
+    """One frame's vision, as the mission takes it (pure; the closed-loop tests use it too):
+    the rows, the follower's guidance towards the centre row, and that guidance for the
+    mission. ``camera``: (vertical field of view, tilt from nadir in degrees, height in m)."""
+    fov_deg, tilt_deg, alt_m = camera
+    det = croprow.detect_rows(image, method, min_confidence=follower.DETECT_MIN_CONFIDENCE)
+    cam = follower.Camera(image.shape[1], image.shape[0], fov_deg, tilt_deg, alt_m)
+    g = follower.follow(det, cam) if det.found else None
+    if g is None:
+        return det, None, None
+    return det, g, Guidance(g.lateral_offset_m, g.heading_error_deg, det.confidence, g.support)
+
+
+def detection_message(
+    vehicle: str, seq: int, det: Any, guidance: Any, time_boot_s: float
+) -> CropRowDetection:
+    rows = [
+        RowLine(
+            points=[(float(x), float(y)) for x, y in r.points[::4]], confidence=float(r.confidence)
+        )
+        for r in det.rows
+    ]
+    return CropRowDetection(
+        vehicle=vehicle,
+        seq=seq,
+        capture_s=time_boot_s,
+        width=det.width,
+        height=det.height,
+        rows=rows,
+        selected=det.centre,
+        lateral_offset_m=guidance.lateral_offset_m if guidance else None,
+        heading_error_deg=guidance.heading_error_deg if guidance else None,
+    )

@@ -1,0 +1,60 @@
+"""`uav demo`: the thesis case study end to end on one machine.
+
+An embedded router; one ``uav sim`` serving N copters, each over its own field with its
+cameras on the fabric; N vehicle agents; a crop-row agent and an NDVI agent per vehicle
+— all real processes on loopback. It shows progress while they fly, then writes
+``DIR/summary.json``, ``DIR/flight.png`` and ``DIR/ndvi.png`` and exits 0 only when every
+vehicle completed its field and landed at home.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+DEFAULT_TIMEOUT_S = 900.0
+
+
+def add_parser(sub: Any) -> None:
+    parser: argparse.ArgumentParser = sub.add_parser(
+        "demo", help="the thesis case study, end to end"
+    )
+    parser.add_argument("--vehicles", type=int, default=2)
+    parser.add_argument("--speedup", type=float, default=4.0)
+    parser.add_argument("--speed", type=float, default=2.0, help="along-row speed, m/s")
+    parser.add_argument("--out", default="demo-out")
+    parser.add_argument(
+        "--field", help="field JSON (default: the built-in field, a seed per vehicle)"
+    )
+    parser.add_argument("--camera-hz", type=float, default=10.0, help="simulated camera rate")
+    parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="wall seconds")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from agents.demo.run import DemoRun  # noqa: PLC0415
+    from fabric.session import free_port  # noqa: PLC0415
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    demo = DemoRun(args, out, f"tcp/127.0.0.1:{free_port()}")
+    try:
+        ok = demo.run()
+    finally:
+        demo.stop()
+    summary = demo.write_outputs()
+    ok = ok and all(
+        v["completed"] and (v["home_error_m"] if v["home_error_m"] is not None else 99.0) <= 1.0
+        for v in summary["vehicles"]
+    )
+    print(json.dumps(summary, indent=2))
+    print(f"demo {'passed' if ok else 'FAILED'}: outputs in {out}/", file=sys.stderr)
+    return 0 if ok else 1
+
+
+def elapsed(start: float) -> str:
+    return f"{time.monotonic() - start:6.1f} s"

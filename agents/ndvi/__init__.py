@@ -1,0 +1,1 @@
+"""The NDVI agent: vegetation index per frame, geotagged readings, the spray prescription, maps."""

@@ -1,0 +1,214 @@
+"""Crop-row detection: frames in, rows (polylines with confidence) and the centre row out.
+
+Two methods share one result type:
+
+- ``"default"``: the periodic row model of ``agents.vision.rowmodel`` (spectral comb fit with a
+  curved centre row, perspective spacing and sub-pixel phase). Works at 320x240 whatever
+  the frame size; the geometry is scaled back to the frame.
+- ``"thesis"``: the thesis pipeline of ``agents.vision.hough`` at the frame's own resolution.
+
+Coordinates are frame pixels, x to the right, y down, pixel centres at integers. The row
+"nearest the image centre" is the one whose x at the centre image row (y = (H - 1) / 2, the
+reference the thesis' line follower uses) is closest to x = (W - 1) / 2. A legal frame with
+nothing to find (black, saturated, bare soil, 1x1) yields a detection with no rows and
+``centre is None``; never NaN. A wrong kind of input raises ``agents.vision.frame.FrameError``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.vision import hough, rowmodel
+from agents.vision.frame import check_frame
+
+Method = Literal["default", "thesis"]
+METHODS: tuple[Method, ...] = ("default", "thesis")
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+DEFAULT_MIN_CONFIDENCE = 0.1
+MAX_ROWS = 12  # rows reported on each side of the tracked centre row
+SUPPORTED = 0.4  # band coherence at which rows really show (bare soil: 0..0.3; crop: 0.5..0.7)
+_SAMPLE_ROWS = np.arange(0, rowmodel.WORK_HEIGHT, 4, dtype=np.float64)
+_SAMPLE_IDX = _SAMPLE_ROWS.astype(np.intp)
+_QUARTER = len(_SAMPLE_ROWS) // 4
+
+
+@dataclass(frozen=True, slots=True)
+class CropRow:
+    """One crop row: ``points`` (N, 2) float64 (x, y) frame pixels, top to bottom, inside the
+    frame; ``confidence`` in [0, 1]; ``offset``: its place counted from the tracked centre
+    row (0), negative to the left; ``support`` (N,) float64 in [0, 1] or None (not known):
+    how cleanly the rows show at each point's image row (the default method's band
+    coherence around the centre row, shared by its neighbours). Where the rows have not
+    begun or have ended, the periodic model still draws them through bare soil; those
+    points have a low support (below ``SUPPORTED``)."""
+
+    points: F64
+    confidence: float
+    offset: int
+    support: F64 | None = None
+
+    def supported(self, threshold: float = SUPPORTED) -> npt.NDArray[np.bool_]:
+        """(N,) mask of the points where the rows really show (all when not known)."""
+        if self.support is None:
+            return np.ones(len(self.points), dtype=np.bool_)
+        return self.support >= threshold
+
+    def support_share(self) -> float:
+        """Share of the image height over which this row really shows (1.0 when not known;
+        the points of a row with a support are the default method's samples, one per band)."""
+        if self.support is None:
+            return 1.0
+        return float(np.count_nonzero(self.supported())) / len(_SAMPLE_ROWS)
+
+    def x_at(self, y: float) -> float:
+        """x at image row ``y``, linear between points, extended along the end segments."""
+        ys, xs = self.points[:, 1], self.points[:, 0]
+        if len(ys) == 1:
+            return float(xs[0])
+        if y < ys[0]:
+            return float(xs[0] + (xs[1] - xs[0]) * (y - ys[0]) / (ys[1] - ys[0]))
+        if y > ys[-1]:
+            return float(xs[-1] + (xs[-1] - xs[-2]) * (y - ys[-1]) / (ys[-1] - ys[-2]))
+        return float(np.interp(y, ys, xs))
+
+
+@dataclass(frozen=True, slots=True)
+class RowDetection:
+    """The rows found in one frame (left to right) and which of them is nearest the centre.
+
+    ``model`` is the default method's periodic model (320x240 work coordinates), ``lines``
+    the thesis method's filtered lines (frame coordinates); the other is empty.
+    """
+
+    width: int
+    height: int
+    method: Method
+    rows: tuple[CropRow, ...]
+    centre: int | None
+    confidence: float
+    model: rowmodel.RowModel | None = None
+    lines: tuple[hough.Line, ...] = ()
+
+    @property
+    def found(self) -> bool:
+        return self.centre is not None
+
+    @property
+    def centre_row(self) -> CropRow | None:
+        """The row nearest the image centre, or None when no row was found."""
+        return None if self.centre is None else self.rows[self.centre]
+
+
+def detect_rows(
+    frame: U8,
+    method: Method = "default",
+    *,
+    spectral: rowmodel.SpectralParams | None = None,
+    thesis: hough.ThesisParams | None = None,
+    min_confidence: float = DEFAULT_MIN_CONFIDENCE,
+) -> RowDetection:
+    """Detect crop rows in a (H, W, 3|4) uint8 BGR(A) frame.
+
+    ``min_confidence`` (default method): below this comb coherence the frame has no rows.
+    """
+    f = check_frame(frame)
+    if method == "default":
+        return _from_model(f, rowmodel.fit_rows(f, spectral), min_confidence)
+    if method == "thesis":
+        return _from_lines(f, hough.detect_lines(f, thesis))
+    raise ValueError(f"unknown crop-row method {method!r}; choose from {', '.join(METHODS)}")
+
+
+def _scale(frame: U8) -> tuple[float, float]:
+    return frame.shape[1] / rowmodel.WORK_WIDTH, frame.shape[0] / rowmodel.WORK_HEIGHT
+
+
+def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> RowDetection:
+    h, w = frame.shape[:2]
+    empty = RowDetection(w, h, "default", (), None, model.confidence, model)
+    if model.confidence < min_confidence:
+        return empty
+    sx, sy = _scale(frame)
+    centre = model.centre_x[_SAMPLE_IDX]
+    spacing = model.spacing[_SAMPLE_IDX]
+    # Rows visible over a quarter of the height are visible somewhere below that quarter.
+    k_max = min(int(rowmodel.WORK_WIDTH / max(float(spacing[_QUARTER]), 1.0)) + 1, MAX_ROWS)
+    ks = np.arange(-k_max, k_max + 1)
+    xs = (centre[None, :] + ks[:, None] * spacing[None, :] + 0.5) * sx - 0.5
+    inside = (xs >= 0.0) & (xs <= w - 1)
+    share = inside.mean(axis=1)
+    keep = np.flatnonzero(share >= 0.25)
+    if keep.size == 0:
+        return empty
+    ys = (_SAMPLE_ROWS + 0.5) * sy - 0.5
+    # One (rows, samples, 2) array; each row's points are a view of its visible run (a row
+    # leaving and re-entering the frame keeps the clipped points in between).
+    pts = np.empty((len(keep), len(ys), 2))
+    pts[:, :, 0] = np.clip(xs[keep], 0.0, w - 1)
+    pts[:, :, 1] = ys
+    pts.setflags(write=False)
+    vis = inside[keep]
+    first = np.argmax(vis, axis=1).tolist()
+    last = (vis.shape[1] - np.argmax(vis[:, ::-1], axis=1)).tolist()
+    conf = (model.confidence * share[keep]).tolist()
+    offs = ks[keep].tolist()
+    coherence = model.band_coherence[_SAMPLE_IDX // rowmodel.BAND_ROWS]
+    coherence.setflags(write=False)
+    rows = tuple(
+        CropRow(pts[i, first[i] : last[i]], conf[i], offs[i], coherence[first[i] : last[i]])
+        for i in range(len(keep))
+    )
+    mid = int(np.argmin(np.abs(ys - (h - 1) / 2.0)))
+    near = int(np.argmin(np.abs(xs[keep, mid] - (w - 1) / 2.0)))
+    return RowDetection(w, h, "default", rows, near, model.confidence, model)
+
+
+def _from_lines(frame: U8, lines: list[hough.Line]) -> RowDetection:
+    h, w = frame.shape[:2]
+    if not lines:
+        return RowDetection(w, h, "thesis", (), None, 0.0)
+    mids = [float(line.x_at((h - 1) / 2.0)) for line in lines]
+    first = int(np.argmin([abs(m - (w - 1) / 2.0) for m in mids]))
+    top_votes = max(line.members for line in lines)
+    rows = tuple(
+        CropRow(
+            points=np.array([[line.x_top, 0.0], [line.x_bottom, float(h - 1)]]),
+            confidence=line.members / top_votes,
+            offset=i - first,
+        )
+        for i, line in enumerate(lines)
+    )
+    return RowDetection(w, h, "thesis", rows, first, 1.0, lines=tuple(lines))
+
+
+def adjacent_rows(detection: RowDetection) -> F64:
+    """(H, 3) float64: x of a central row and its left and right neighbours at every image
+    row of the frame (the CRBD result format): the default method's tracked row (offset 0),
+    the thesis method's line nearest the centre. Missing neighbours are mirrored from the
+    other side or, for a lone row, repeated; with no row at all, every x is the centre."""
+    h, w = detection.height, detection.width
+    y = np.arange(h, dtype=np.float64)
+    if detection.model is not None and detection.found:
+        m = detection.model
+        sx, sy = w / rowmodel.WORK_WIDTH, h / rowmodel.WORK_HEIGHT
+        v = (y + 0.5) / sy - 0.5
+        c = np.interp(v, np.arange(rowmodel.WORK_HEIGHT), m.centre_x)
+        d = np.interp(v, np.arange(rowmodel.WORK_HEIGHT), m.spacing)
+        # Around the tracked row (offset 0): the best-estimated one, nearest the centre where
+        # the comb is strongest.
+        cols = [(c + j * d + 0.5) * sx - 0.5 for j in (-1, 0, 1)]
+        return np.stack(cols, axis=1)
+    if detection.lines and detection.centre is not None:
+        lines, i = detection.lines, detection.centre
+        mid = np.asarray(lines[i].x_at(y), dtype=np.float64)
+        left = np.asarray(lines[i - 1].x_at(y), dtype=np.float64) if i > 0 else None
+        right = np.asarray(lines[i + 1].x_at(y), dtype=np.float64) if i + 1 < len(lines) else None
+        left = left if left is not None else (2 * mid - right if right is not None else mid)
+        right = right if right is not None else 2 * mid - left
+        return np.stack([left, mid, right], axis=1)
+    return np.full((h, 3), (w - 1) / 2.0)

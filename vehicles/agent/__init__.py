@@ -1,0 +1,1 @@
+"""The vehicle agent: fabric commands in, MAVLink to the autopilot out (core, shell, CLI)."""

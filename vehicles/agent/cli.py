@@ -1,0 +1,53 @@
+"""`uav vehicle`: run the vehicle agent beside one flight controller."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+from typing import Any
+
+from fabric import session
+from fabric.errors import ConfigError
+
+
+def add_parser(sub: Any) -> None:
+    parser: argparse.ArgumentParser = sub.add_parser(
+        "vehicle", help="run the vehicle agent: zenoh commands in, MAVLink out, telemetry back"
+    )
+    parser.add_argument("--id", help="vehicle id, e.g. 1 (or `id` in the config file)")
+    parser.add_argument(
+        "--autopilot",
+        help="serial:/dev/ttyACM0:57600 | tcp:HOST:PORT | udp:HOST:PORT (tcp:127.0.0.1:5760)",
+    )
+    parser.add_argument("--config", help="TOML or JSON config file; flags override it")
+    parser.add_argument("--system-id", type=int, help="MAVLink system id (default: learn it)")
+    parser.add_argument("--plugin", action="append", default=[], help="module adding commands")
+    parser.add_argument("--trace-executed", action="store_true", help=argparse.SUPPRESS)
+    session.add_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from vehicles.agent import config as vconfig  # noqa: PLC0415 - keep `uav --help` light
+    from vehicles.agent.link import LinkError  # noqa: PLC0415
+    from vehicles.agent.shell import VehicleAgent  # noqa: PLC0415
+
+    try:
+        cfg = vconfig.load(args.config, id=args.id, autopilot=args.autopilot,
+                           system_id=args.system_id)  # fmt: skip
+    except vconfig.ConfigFileError as exc:
+        raise ConfigError(str(exc)) from None
+    if args.plugin:
+        cfg = vconfig.replace(cfg, plugins=[*cfg.plugins, *args.plugin])
+    if not cfg.id:
+        raise ConfigError("the vehicle needs an id: --id ID or `id` in --config")
+    with session.open_session(session.profile_from_args(args)) as zs:
+        try:
+            agent = VehicleAgent(zs, cfg, trace=args.trace_executed)
+        except LinkError as exc:
+            raise ConfigError(str(exc)) from None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: agent.stop.set())
+        print(f"vehicle {cfg.id} ready: autopilot {cfg.autopilot}", flush=True)
+        agent.run()
+    return 0

@@ -1,0 +1,1 @@
+"""The built-in command library: flight, motion, payload, mission and query commands."""

@@ -1,0 +1,46 @@
+"""Built-in commands that ask or tell rather than fly: get_position, get_state, log,
+stop_agents."""
+
+from __future__ import annotations
+
+import msgspec
+
+from fabric import arguments as a
+from fabric.messages import LogRecord
+from vehicles.agent.commands.flight import position_result
+from vehicles.agent.flow import CommandFailed, Context, Emit, Flow
+from vehicles.agent.registry import command
+
+
+@command("get_position", a.NoArgs)
+def get_position(ctx: Context, _args: a.NoArgs) -> Flow:
+    """The current position (thesis getPosition) in the ack's result."""
+    if ctx.model.position_at is None:
+        raise CommandFailed("no position from the autopilot yet")
+    return position_result(ctx.model)
+    yield  # a generator, like every handler
+
+
+@command("get_state", a.NoArgs, needs_link=False)
+def get_state(ctx: Context, _args: a.NoArgs) -> Flow:
+    """The full vehicle state in the ack's result (also queryable on uav/<id>/state)."""
+    state = ctx.extra["state"]()
+    return dict(msgspec.to_builtins(state))
+    yield
+
+
+@command("log", a.LogArgs, needs_link=False)
+def log_record(ctx: Context, args: a.LogArgs) -> Flow:
+    """Append a record to the vehicle's flight log (JSON lines, with the position)."""
+    record = LogRecord(
+        source=ctx.source, record={**args.record, "position": position_result(ctx.model)}
+    )
+    yield Emit("log", record)  # the shell stamps it with the wall clock and writes it
+    return {"logged": True}
+
+
+@command("stop_agents", a.StopAgentsArgs, needs_link=False)
+def stop_agents(ctx: Context, args: a.StopAgentsArgs) -> Flow:
+    """Tell every agent of this vehicle to stop (thesis: end of the mission)."""
+    yield Emit("stop_agents", args.reason)
+    return {"stopped": True}

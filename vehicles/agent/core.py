@@ -1,0 +1,476 @@
+"""The vehicle agent's sans-IO core: commands and MAVLink in, acks, telemetry, MAVLink out.
+
+Theory of operation. ``handle_command`` turns a payload from ``uav/<id>/cmd/<name>`` into
+a validated request (decode, access list, registry, argument schema, safety limits, link
+state — each refusal is a ``rejected`` ack naming the reason, counted in ``status``) and
+gives it to the :class:`~vehicles.agent.executor.Executor`. The executor's ``Start`` effects
+become :class:`~vehicles.agent.flow.FlowRunner` s driving the command's handler; MAVLink from
+the autopilot updates the :class:`~vehicles.agent.model.AutopilotModel` and wakes the flows.
+``tick`` does the timers: telemetry rates, our heartbeat, stream requests, link loss,
+TTLs, and controller loss (hold, then RTL after ``controller_loss.rtl_after_s``).
+Nothing here reads a clock: ``now`` (monotonic) and ``wall`` (unix) are passed in.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+from fabric import keys, messages
+from fabric.errors import DecodeError, InvalidKeyError
+from fabric.messages import Ack, Status, VehicleState
+from vehicles import mavlink as mav
+from vehicles.agent import safety
+from vehicles.agent.config import VehicleConfig
+from vehicles.agent.executor import (
+    AckOut,
+    Cancel,
+    Controller,
+    ControllerLost,
+    Executor,
+    ExecutorConfig,
+    Request,
+)
+from vehicles.agent.executor import Start as StartFlow
+from vehicles.agent.flow import Context, Emit, FlowRunner
+from vehicles.agent.model import LINK_TIMEOUT_S, AutopilotModel
+from vehicles.agent.registry import REGISTRY, ArgumentError, Registry
+from vehicles.agent.streams import StreamRequests
+
+log = logging.getLogger(__name__)
+
+INTERNAL_SOURCE = "vehicle"
+INTERNAL_PRIORITY = 1_000  # above any network priority (0..255)
+
+
+# Effects are plain slotted records: built several times per command, and a frozen
+# dataclass costs four times as much to build (object.__setattr__ per field).
+
+
+@dataclass(slots=True)
+class MavOut:
+    msg: Any
+
+
+@dataclass(slots=True)
+class AckPublish:
+    ack: Ack
+    encoding: messages.Encoding
+
+
+@dataclass(slots=True)
+class TelemetryOut:
+    topic: str
+    sample: messages.Telemetry
+
+
+@dataclass(slots=True)
+class Executed:
+    """A command's handler wrote its first MAVLink message (for latency tracing)."""
+
+    request: Request
+    at: float
+
+
+Effect = MavOut | AckPublish | TelemetryOut | Emit | Executed
+
+
+class VehicleCore:
+    def __init__(self, config: VehicleConfig, now: float, registry: Registry = REGISTRY) -> None:
+        self.vehicle = keys.validate_id(config.id)
+        self.config = config
+        self.registry = registry
+        self.model = AutopilotModel(system_id=config.system_id)
+        self.executor = Executor(ExecutorConfig(lease_s=config.lease_s))
+        self.rejected: Counter[str] = Counter()
+        self.flows: dict[tuple[str, str], FlowRunner] = {}
+        self._now = now
+        self.shared: dict[str, Any] = {"state": lambda: self.state(self._now)}
+        self.streams = StreamRequests(config.rates)
+        self._auto_ids = itertools.count(1)
+        self._out: list[Effect] = []
+        self._next_fast = now
+        self._next_slow = now
+        self._next_heartbeat = now
+        self._last_status: tuple[Any, ...] = ()
+        self._rtl_at: float | None = None
+        self._lost_source = ""
+        self._setpoint_at: dict[str, float] = {}
+        self._model_version = 0  # counts the model's updates: a safety check stays valid
+
+    # --- commands ----------------------------------------------------------------------
+
+    def handle_command(
+        self, key_name: str, payload: bytes, now: float, wall: float
+    ) -> list[Effect]:
+        """A payload from ``uav/<id>/cmd/<key_name>``."""
+        self._now = now
+        req = self._admit(key_name, payload, now, wall)
+        if req is not None:
+            self._apply(self.executor.submit(req, now), now)
+        return self._drain()
+
+    def _reject(self, reason: str, counter: str, ident: tuple[str, str, str], name: str) -> None:
+        source, cmd_id, enc = ident
+        if self.executor.known(source, cmd_id):
+            # a re-send of a command we have (whatever it says now): answering it would put
+            # a second terminal ack on the first one's id
+            self.executor.duplicates += 1
+            return
+        self.rejected[counter] += 1
+        cmd_id = cmd_id or f"auto-{next(self._auto_ids)}"  # as an accepted one would get
+        ack = Ack(id=cmd_id, command=name, status="rejected", vehicle=self.vehicle,
+                  source=source, detail=reason)  # fmt: skip
+        self._out.append(AckPublish(ack, enc))  # type: ignore[arg-type]
+
+    def _admit(self, key_name: str, payload: bytes, now: float, wall: float) -> Request | None:
+        if len(payload) > messages.MAX_PAYLOAD_BYTES:
+            self.rejected["oversized"] += 1  # not even the source is read: counted only
+            log.warning("command of %d bytes on %s dropped", len(payload), key_name)
+            return None
+        registered = self.registry.get(key_name)
+        try:
+            if registered is None:  # registered names are snake_case already
+                keys.validate_name(key_name, "command name")
+        except InvalidKeyError as exc:
+            who = messages.salvage_identity(payload)
+            if who is None:
+                self.rejected["key"] += 1
+                return None
+            self._reject(f"{exc} (command names in keys are snake_case)", "key", who, key_name)
+            return None
+        try:
+            decoded = messages.decode_command(payload, key_name)
+        except DecodeError as exc:
+            who = messages.salvage_identity(payload)
+            if who is None:
+                self.rejected["decode"] += 1  # no source to answer: logged and counted
+                log.warning("undecodable command on %s: %s", key_name, exc)
+                return None
+            self._reject(f"malformed command: {exc}", "decode", who, key_name)
+            return None
+        cmd, name = decoded.command, decoded.name
+        ident = (cmd.source, cmd.id or f"auto-{next(self._auto_ids)}", decoded.encoding)
+        if reason := self._access(cmd.source, name):
+            self._reject(reason, "access", ident, name)
+            return None
+        spec = registered if registered is not None and registered.name == name else None
+        spec = spec or self.registry.get(name)  # the key may carry a thesis alias
+        if spec is None:
+            known = ", ".join(self.registry.names())
+            self._reject(f"unknown command {name!r}; known: {known}", "unknown", ident, name)
+            return None
+        try:
+            args = self.registry.validate(spec, cmd.args)
+        except ArgumentError as exc:
+            self._reject(str(exc), "arguments", ident, name)
+            return None
+        if reason := safety.check(args, self.model, self.config.safety):
+            self._reject(reason, "safety", ident, name)
+            return None
+        if spec.needs_link and not self.model.link_up:
+            reason = f"autopilot link lost: nothing heard from it for {LINK_TIMEOUT_S:g} s"
+            self._reject(reason, "link", ident, name)
+            return None
+        expires = None
+        if cmd.ttl_s is not None:
+            age = max(0.0, wall - cmd.issued_at) if cmd.issued_at is not None else 0.0
+            expires = now + cmd.ttl_s - age
+        priority = self._priority(cmd.source, cmd.priority, spec.kind != "plain", now)
+        meta: dict[str, Any] = {"checked": self._model_version}
+        if not cmd.id:
+            meta["auto_id"] = True
+        return Request(ident[1], cmd.source, name, args, priority, spec.kind,
+                       decoded.encoding, now, expires, meta)  # fmt: skip
+
+    def _priority(self, source: str, priority: int, motion: bool, now: float) -> int:
+        """A ground station may always take over from the vehicle's own hold or RTL (as a
+        pilot can leave an ArduPilot failsafe by changing mode); nobody else can."""
+        holder = self.executor.holder(now)
+        if (
+            motion
+            and holder is not None
+            and holder.source == INTERNAL_SOURCE
+            and source in self.config.controller_loss.gcs_sources
+        ):
+            return INTERNAL_PRIORITY + 1
+        return priority
+
+    def _access(self, source: str, name: str) -> str:
+        acl = self.config.access
+        if acl.sources and source not in acl.sources:
+            return f"source {source!r} is not allowed to command this vehicle"
+        allowed = acl.commands.get(source)
+        if allowed is not None and "*" not in allowed and name not in allowed:
+            return f"source {source!r} may not send {name!r}"
+        return ""
+
+    def submit_internal(self, name: str, now: float) -> None:
+        spec = self.registry.get(name)
+        assert spec is not None
+        req = Request(f"{name}-{next(self._auto_ids)}", INTERNAL_SOURCE, name,
+                      self.registry.validate(spec, {}), INTERNAL_PRIORITY, spec.kind)  # fmt: skip
+        self._apply(self.executor.submit(req, now), now)
+
+    # --- executor and flows ------------------------------------------------------------
+
+    def _apply(self, effects: list[Any], now: float) -> None:
+        for eff in effects:
+            if isinstance(eff, AckOut):
+                self._ack(eff)
+            elif isinstance(eff, StartFlow):
+                self._start(eff.request, now)
+            elif isinstance(eff, Cancel):
+                runner = self.flows.pop((eff.request.source, eff.request.id), None)
+                if runner is not None:
+                    runner.cancel("cancelled")
+            elif isinstance(eff, ControllerLost):
+                self._controller_lost(eff.source, eff.reason, now)
+
+    def _ack(self, eff: AckOut) -> None:
+        req = eff.request
+        if req.kind == "setpoint" and eff.status == "queued":
+            self._setpoint_at[req.source] = req.received_at
+        ack = Ack(id=req.id, command=req.name, status=eff.status, vehicle=self.vehicle,
+                  source=req.source, detail=eff.detail, result=eff.result)  # fmt: skip
+        self._out.append(AckPublish(ack, req.encoding))  # type: ignore[arg-type]
+
+    def _start(self, req: Request, now: float) -> None:
+        spec = self.registry.get(req.name)
+        assert spec is not None
+        recheck = req.meta.get("checked") != self._model_version
+        if recheck and (reason := safety.check(req.args, self.model, self.config.safety)):
+            # checked on admission against where the copter was then; it may have moved
+            # or turned since (queued behind other commands)
+            self._apply(self.executor.finish(req.source, req.id, False, reason, None, now), now)
+            return
+        ctx = Context(self.model, self.model.system_id, now, self.config, self.shared, req.source)
+        outbox: list[Any] = []
+        emits: list[Emit] = []
+        runner = FlowRunner(ctx, spec.handler(ctx, req.args), outbox, emits)
+        self.flows[(req.source, req.id)] = runner
+        runner.start(now)
+        self._collect(req, runner, now)
+
+    def _collect(self, req: Request, runner: FlowRunner, now: float) -> None:
+        if runner.outbox:
+            if runner.first_write_at is not None and not req.meta.get("executed"):
+                req.meta["executed"] = True
+                self._out.append(Executed(req, runner.first_write_at))
+            self._out.extend(MavOut(m) for m in runner.outbox)
+            runner.outbox.clear()
+        self._out.extend(runner.emits)
+        runner.emits.clear()
+        if runner.outcome is not None:
+            self.flows.pop((req.source, req.id), None)
+            o = runner.outcome
+            self._apply(
+                self.executor.finish(req.source, req.id, o.ok, o.detail, o.result, now), now
+            )
+
+    def _poll_flows(self, now: float, msg: Any = None) -> None:
+        if not self.flows:
+            return
+        for key, runner in list(self.flows.items()):
+            req = self.executor.running.get(key[0])
+            if req is None or req.id != key[1] or self.flows.get(key) is not runner:
+                continue  # ended meanwhile (one flow's end can preempt another's)
+            if msg is not None:
+                runner.on_message(msg, now)
+            else:
+                runner.poll(now)
+            self._collect(req, runner, now)
+
+    # --- MAVLink -----------------------------------------------------------------------
+
+    def handle_mavlink(self, msgs: list[Any], now: float) -> list[Effect]:
+        """Messages parsed from the autopilot link (other systems' are ignored)."""
+        self._now = now
+        for msg in msgs:
+            if not self._from_autopilot(msg):
+                continue
+            was_up = self.model.link_up
+            self.model.apply(msg, now)
+            self._model_version += 1
+            if msg.get_type() == "HEARTBEAT":
+                self.model.check_link(now)
+                if not was_up:
+                    log.info("autopilot link up (system %d)", self.model.system_id)
+                    self.streams.reset()
+            self._poll_flows(now, msg)
+        return self._drain()
+
+    def _from_autopilot(self, msg: Any) -> bool:
+        if msg.get_type() == "HEARTBEAT":
+            if msg.autopilot == mav.MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != 1:
+                return False  # a GCS, a companion computer, a camera
+            if self.model.system_id == 0:
+                self.model.system_id = msg.get_srcSystem()
+        return self.model.system_id != 0 and msg.get_srcSystem() == self.model.system_id
+
+    def handle_link_down(self, now: float) -> list[Effect]:
+        """The transport itself failed (socket closed, serial unplugged)."""
+        self.model.heartbeat_at = self.model.heard_at = None
+        self._model_version += 1
+        return self.tick(now)
+
+    # --- timers ------------------------------------------------------------------------
+
+    def tick(self, now: float) -> list[Effect]:
+        self._now = now
+        if self.model.check_link(now) and not self.model.link_up:
+            log.warning("autopilot link lost")
+            ended = self.executor.cancel_all("failed", "autopilot link lost")
+            if any(isinstance(e, AckOut) and e.request.source == INTERNAL_SOURCE
+                   and e.request.name == "rtl" for e in ended):  # fmt: skip
+                self._rtl_at = now  # the controller-loss RTL was cut short: again when back
+            self._apply(ended, now)
+            self.flows.clear()
+        self._apply(self.executor.tick(now), now)
+        self._poll_flows(now)
+        self._controller_timers(now)
+        self._periodic(now)
+        return self._drain()
+
+    def _controller_timers(self, now: float) -> None:
+        holder = self.executor.holder(now)
+        cl = self.config.controller_loss
+        on_ground = self.model.landed and not self.model.armed
+        if holder is not None and on_ground and holder.source not in self.executor.running:
+            self.executor.controller = None  # on the ground, disarmed: nobody flies it
+            holder = None
+        if (
+            holder is not None
+            and holder.last_name == "set_velocity"
+            and holder.source != INTERNAL_SOURCE
+        ):
+            last = self._setpoint_at.get(holder.source, now)
+            if now - last > cl.stream_timeout_s:
+                reason = f"{holder.source}'s velocity stream stopped"
+                self._apply(self.executor.source_gone(holder.source, now, reason), now)
+        if self._rtl_at is not None:
+            self._rtl_timer(self.executor.holder(now), now)  # after the checks above
+
+    def _rtl_timer(self, holder: Controller | None, now: float) -> None:
+        """The RTL that follows a controller loss, unless someone took over meanwhile: a
+        source in control again (the lost one back, or another), or a pilot or ground
+        station that changed the mode the hold left (GUIDED) to anything but RTL."""
+        assert self._rtl_at is not None
+        taken = holder is not None and holder.source != INTERNAL_SOURCE
+        piloted = self.model.custom_mode not in (mav.CopterMode.GUIDED, mav.CopterMode.RTL)
+        if taken or self.model.landed:
+            self._rtl_at = None
+        elif now >= self._rtl_at and self.model.link_up:  # else once it is back
+            self._rtl_at = None
+            if piloted and not self._internal_running():
+                log.warning("RTL after losing %s skipped: the mode was changed to %s",
+                            self._lost_source, self.model.mode)  # fmt: skip
+                return
+            log.warning("controller %s did not return: RTL", self._lost_source)
+            self.submit_internal("rtl", now)
+
+    def _internal_running(self) -> bool:
+        return INTERNAL_SOURCE in self.executor.running or bool(
+            self.executor.queues.get(INTERNAL_SOURCE)
+        )
+
+    def _controller_lost(self, source: str, reason: str, now: float) -> None:
+        if self.model.landed:
+            return
+        log.warning("%s: hold", reason)
+        self._lost_source = source
+        self.submit_internal("hold", now)
+        cl = self.config.controller_loss
+        if source not in cl.gcs_sources and cl.rtl_after_s > 0:
+            self._rtl_at = now + cl.rtl_after_s
+
+    def handle_agent(self, name: str, online: bool, now: float) -> list[Effect]:
+        """Liveliness of ``agents/<name>/alive`` changed."""
+        self._now = now
+        if not online:
+            self._apply(self.executor.source_gone(name, now), now)
+        return self._drain()
+
+    def _periodic(self, now: float) -> None:
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = _next_slot(self._next_heartbeat, 1.0, now)
+            if self.model.system_id:
+                self._out.append(MavOut(mav.message(
+                    "HEARTBEAT", type=mav.MAV_TYPE_ONBOARD_CONTROLLER,
+                    autopilot=mav.MAV_AUTOPILOT_INVALID, base_mode=0, custom_mode=0,
+                    system_status=mav.MavState.ACTIVE, mavlink_version=3,
+                )))  # fmt: skip
+        if self.model.link_up:
+            self._out.extend(MavOut(m) for m in self.streams.due(self.model, now))
+        if now >= self._next_fast:
+            self._next_fast = _next_slot(self._next_fast, 1.0 / self.config.rates.fast_hz, now)
+            if self.model.position_at is not None:
+                self._out += [TelemetryOut("position", self.model.position()),
+                              TelemetryOut("attitude", self.model.attitude()),
+                              TelemetryOut("velocity", self.model.velocity())]  # fmt: skip
+        m = self.model
+        holder = self.executor.holder(now)
+        # what a status sample is published early for; the sample itself is built only then
+        key = (m.custom_mode, m.armed, m.link_up, m.landed, holder.source if holder else "")
+        if now >= self._next_slow or key != self._last_status:
+            period = 1.0 / self.config.rates.slow_hz
+            self._next_slow = (
+                _next_slot(self._next_slow, period, now) if now >= self._next_slow else now + period
+            )
+            self._last_status = key
+            self._out.append(TelemetryOut("status", self.status()))
+            if self.model.link_up:
+                self._out += [TelemetryOut("battery", self.model.battery()),
+                              TelemetryOut("gps", self.model.gps()),
+                              TelemetryOut("home", self.model.home())]  # fmt: skip
+
+    def next_deadline(self) -> float:
+        times = [self._next_fast, self._next_slow, self._next_heartbeat]
+        if (t := self.executor.next_deadline()) is not None:
+            times.append(t)
+        times += [d for r in self.flows.values() if (d := r.next_deadline()) is not None]
+        if self._rtl_at is not None:
+            times.append(self._rtl_at)
+        if self.model.heard_at is not None:
+            times.append(self.model.heard_at + LINK_TIMEOUT_S)
+        return min(times)
+
+    # --- state -------------------------------------------------------------------------
+
+    def status(self) -> Status:
+        m = self.model
+        holder = self.executor.holder(self._now)
+        texts = list(m.texts)
+        return Status(
+            time_boot_s=m.time_boot_s, mode=m.mode if m.custom_mode >= 0 else "UNKNOWN",
+            armed=m.armed, link="ok" if m.link_up else "lost", landed=m.landed,
+            system_status=mav.MavState(m.system_status).name if m.system_status in
+            mav.MavState._value2member_map_ else str(m.system_status),
+            last_text=texts[-1].text if texts else "",
+            controller=holder.source if holder else "",
+            rejected=dict(self.rejected) | ({"duplicate": self.executor.duplicates}
+                                            if self.executor.duplicates else {}),
+        )  # fmt: skip
+
+    def state(self, now: float) -> VehicleState:
+        m = self.model
+        return VehicleState(
+            vehicle=self.vehicle, position=m.position(), attitude=m.attitude(),
+            velocity=m.velocity(), battery=m.battery(), gps=m.gps(), status=self.status(),
+            home=m.home(), queued=self.executor.queued_counts(),
+            commands=self.registry.names(), updated_s=m.position_at or 0.0,
+        )  # fmt: skip
+
+    def _drain(self) -> list[Effect]:
+        out, self._out = self._out, []
+        return out
+
+
+def _next_slot(due: float, period: float, now: float) -> float:
+    """The deadline after ``due``: a period later (so the rate does not depend on how
+    late the shell ticks), or a period from ``now`` after a gap (no burst to catch up)."""
+    following = due + period
+    return following if following > now else now + period

@@ -1,0 +1,107 @@
+"""The command library's registry: named commands with argument schemas and handlers.
+
+Add a command without touching the agent::
+
+    from fabric.arguments import Args
+    from vehicles.agent.flow import Cmd, Context, Flow
+    from vehicles.agent.registry import command
+
+    class PhotoArgs(Args, frozen=True):
+        count: int = 1
+
+    @command("photo", PhotoArgs)
+    def photo(ctx: Context, args: PhotoArgs) -> Flow:
+        result = yield Cmd(203, (0, 0, 0, 0, 1))  # MAV_CMD_DO_DIGICAM_CONTROL
+        ...
+        return {"count": args.count}
+
+and load the module with ``uav vehicle --plugin mypackage.photo`` (or ``plugins`` in the
+config file, or an entry point in the ``uav.vehicle_commands`` group). ``kind`` tells
+the executor how to arbitrate it: ``plain``, ``motion`` or ``setpoint``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any, TypeVar
+
+import msgspec
+
+from fabric.arguments import Args, NoArgs
+from fabric.keys import validate_name
+from vehicles.agent.executor import Kind
+from vehicles.agent.flow import Context, Flow
+
+log = logging.getLogger(__name__)
+
+Handler = Callable[[Context, Any], Flow]
+H = TypeVar("H", bound=Handler)
+
+
+class ArgumentError(ValueError):
+    """Arguments that do not fit the command's schema; the message names the field."""
+
+
+@dataclass(frozen=True)
+class CommandSpec:
+    name: str
+    args_type: type[Args]
+    handler: Handler
+    kind: Kind = "plain"
+    needs_link: bool = True  # refused while the autopilot link is down
+    doc: str = ""
+
+
+class Registry:
+    def __init__(self) -> None:
+        self._specs: dict[str, CommandSpec] = {}
+
+    def command(
+        self, name: str, args_type: type[Args] = NoArgs, *, kind: Kind = "plain",
+        needs_link: bool = True,
+    ) -> Callable[[H], H]:  # fmt: skip
+        """Decorator registering a handler generator under ``name`` (snake_case)."""
+        validate_name(name, "command name")
+
+        def register(handler: H) -> H:
+            doc = (handler.__doc__ or "").strip().split("\n")[0]
+            self._specs[name] = CommandSpec(name, args_type, handler, kind, needs_link, doc)
+            return handler
+
+        return register
+
+    def get(self, name: str) -> CommandSpec | None:
+        return self._specs.get(name)
+
+    def names(self) -> list[str]:
+        return sorted(self._specs)
+
+    def validate(self, spec: CommandSpec, args: dict[str, Any]) -> Args:
+        """``args`` converted to the command's schema, or :class:`ArgumentError`."""
+        try:
+            return msgspec.convert(args, spec.args_type, str_keys=True)
+        except msgspec.ValidationError as exc:
+            text = str(exc).replace("`$", "`$.args")
+            if "- at" not in text:
+                text += " - at `$.args`"
+            raise ArgumentError(f"{spec.name}: {text}") from None
+
+
+REGISTRY = Registry()
+command = REGISTRY.command
+
+
+def load_plugins(modules: Iterable[str] = ()) -> list[str]:
+    """Import plugin modules (their decorators register commands); entry points too."""
+    loaded = []
+    for ep in entry_points(group="uav.vehicle_commands"):
+        ep.load()
+        loaded.append(ep.value)
+    for module in modules:
+        importlib.import_module(module)
+        loaded.append(module)
+    return loaded

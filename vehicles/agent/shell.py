@@ -1,0 +1,296 @@
+"""The vehicle agent's shell: zenoh and the autopilot link around the core.
+
+Threads. A command runs up to its first MAVLink write on the thread zenoh delivers it on,
+zenoh's network thread (``VehicleEndpoint(direct=True)``): decode, checks, executor, the
+handler's first step and the write, with no thread switch in between. Every call into the
+core, from any thread, holds ``lock``, writes the MAVLink the core asked for before
+letting go (the autopilot gets messages in the core's order; a write never blocks, see
+:mod:`vehicles.agent.link`) and appends everything else to ``outbox``. Only the loop thread
+empties the outbox — acks, telemetry, log records, in the order the core made them —
+because a put may block and zenoh's threads must not. The loop also reads the autopilot
+link, runs the core's timers, flushes what the link did not take at once, and reconnects
+the link with exponential backoff (0.5 s doubling to 5 s), telling the core when it dropped.
+
+``trace`` (``uav vehicle --trace-executed``, for ``uav bench``) adds instrumentation: an
+``executed`` record (id, source, unix time the handler's first MAVLink message was on the
+link) on ``uav/<id>/data/vehicle/executed``, an echo of bench pings (their receive time,
+taken on the same network thread as a command's) on ``.../vehicle/pong``, and a
+per-topic counter attached to every telemetry sample.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import logging
+import os
+import select
+import socket
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import zenoh
+
+from fabric import keys, messages
+from fabric.discovery import Directory
+from fabric.endpoint import VehicleEndpoint, delivery
+from fabric.messages import AgentStatus, LogRecord, VehicleState
+from vehicles import mavlink as mav
+from vehicles.agent import registry
+from vehicles.agent.commands import library
+from vehicles.agent.config import VehicleConfig
+from vehicles.agent.core import AckPublish, Effect, Executed, MavOut, TelemetryOut, VehicleCore
+from vehicles.agent.flow import Emit
+from vehicles.agent.link import (
+    LinkClosedError,
+    LinkError,
+    Transport,
+    open_transport,
+    parse_endpoint,
+)
+
+log = logging.getLogger(__name__)
+BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 5.0)
+CONTROL_TOPIC = "control"  # uav/<id>/data/vehicle/control: stop_agents notices
+
+
+def default_log_path(vehicle: str) -> Path:
+    """``$XDG_STATE_HOME/uav-fabric/flight-<id>.log`` (``~/.local/state/...``)."""
+    base = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state")
+    return base / "uav-fabric" / f"flight-{vehicle}.log"
+
+
+class VehicleAgent:
+    def __init__(self, session: zenoh.Session, config: VehicleConfig, *, trace: bool = False):
+        registry.load_plugins(config.plugins)
+        assert library.MODULES  # the built-in commands are registered
+        self.session = session
+        self.config = config
+        self.endpoint_spec = parse_endpoint(config.autopilot)
+        self.trace = trace
+        self.core = VehicleCore(config, time.monotonic())
+        self.lock = threading.Lock()  # the core, the link and the codec's sequence number
+        # what the core's calls left to publish, in their order (deque: thread-safe ends)
+        self.outbox: deque[Callable[[], None]] = deque()
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self.stop = threading.Event()
+        self.link: Transport | None = None
+        self._link_error = ""  # a write failed (on any thread): the loop drops the link
+        self.codec = mav.Codec(config.system_id or 1, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+        self._retry_at = 0.0
+        self._backoff = 0
+        self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
+        self.endpoint = VehicleEndpoint(
+            session, config.id, self._on_command, self._state, sequence=trace, direct=True
+        )
+        self.directory = Directory(session, self._on_liveliness)
+        self._echo = session.declare_subscriber(
+            keys.data(config.id, "bench", "ping"), delivery(self._on_ping, direct=True)
+        ) if trace else None  # fmt: skip
+
+    # --- zenoh threads: the core under the lock, and return -----------------------------
+
+    def _wake(self) -> None:
+        with contextlib.suppress(BlockingIOError):  # already awake
+            self._wake_w.send(b"\0")
+
+    def _on_command(self, name: str, payload: bytes, _received: float) -> None:
+        wall = time.time()
+        with self.lock:
+            self._dispatch(self.core.handle_command(name, payload, time.monotonic(), wall), wall)
+        self._wake()
+
+    def _on_ping(self, sample: zenoh.Sample) -> None:
+        """Bench floor (with ``trace``): the bare put -> subscriber callback time, echoed
+        by the loop thread."""
+        at = time.time()
+        try:
+            record = dict(msgspec.msgpack.decode(sample.payload.to_bytes()), at=at)
+        except (msgspec.DecodeError, TypeError, ValueError):
+            return
+        key = keys.data(self.config.id, "vehicle", "pong")
+        self.outbox.append(partial(self.session.put, key, messages.encode(record)))
+        self._wake()
+
+    def _on_liveliness(self, kind: str, name: str, online: bool) -> None:
+        if kind == "agent":
+            with self.lock:
+                self._dispatch(self.core.handle_agent(name, online, time.monotonic()))
+            self._wake()
+
+    def _state(self) -> VehicleState:
+        with self.lock:
+            return self.core.state(time.monotonic())
+
+    # --- effects (under the lock) -------------------------------------------------------
+
+    def _dispatch(self, effects: list[Effect], received: float | None = None) -> None:
+        """The core's MAVLink written now, the rest queued for the loop thread in order.
+
+        ``received``: when the command these effects answer arrived (for the trace)."""
+        for eff in effects:
+            if isinstance(eff, MavOut):
+                self._write(eff.msg)
+        written = time.time()
+        out = self.outbox
+        for eff in effects:
+            if isinstance(eff, AckPublish):
+                out.append(partial(self._publish_ack, eff))
+            elif isinstance(eff, TelemetryOut):
+                out.append(partial(self.endpoint.publish_telemetry, eff.topic, eff.sample))
+            elif isinstance(eff, Emit):
+                out.append(partial(self._emit, eff))
+            elif isinstance(eff, Executed) and self.trace:
+                out.append(partial(self._trace, eff, written, received))
+
+    def _write(self, msg: Any) -> None:
+        if self.link is None or self._link_error:
+            return
+        try:
+            self.link.write(self.codec.encode(msg))
+        except LinkClosedError as exc:
+            self._link_error = str(exc)
+
+    # --- the loop -----------------------------------------------------------------------
+
+    def run(self) -> None:
+        log.info("vehicle %s: autopilot %s", self.config.id, self.endpoint_spec)
+        # what exists now (modules, the dialect, the registry) lives as long as we do:
+        # out of the collector's sight, a full collection no longer walks it (p99 latency)
+        gc.freeze()
+        while not self.stop.is_set():
+            self._ensure_link()
+            self._turn()
+        self.close()
+
+    def _turn(self) -> None:
+        """Wait for the next event (a command's leftovers, autopilot bytes, a timer)."""
+        with self.lock:
+            deadline = self.core.next_deadline()
+        now = time.monotonic()
+        timeout = max(0.0, min(deadline, self._retry_at or now + 1) - now)
+        link = self.link
+        fds: list[Any] = [self._wake_r] + ([link] if link else [])
+        pending = [link] if link is not None and link.pending else []
+        readable, writable, _ = select.select(fds, pending, [], min(timeout, 0.5))
+        if self._wake_r in readable:
+            self._drain_wake()
+        self._publish()  # acks of the commands run on zenoh's thread: someone waits on them
+        if writable:
+            self._flush_link()
+        if link is not None and link in readable:
+            self._read_link(link)
+            self._publish()  # a COMMAND_ACK's done ack before the timers' telemetry
+        with self.lock:
+            self._dispatch(self.core.tick(time.monotonic()))
+        if self._link_error:
+            self._drop_link(self._link_error)
+        self._publish()
+
+    def _drain_wake(self) -> None:
+        # one read, no second one to learn it is empty (the outbox is emptied next anyway,
+        # and wake-ups left over only make the next select return at once)
+        with contextlib.suppress(BlockingIOError):
+            self._wake_r.recv(65536)
+
+    def _publish(self) -> None:
+        out = self.outbox
+        while out:
+            out.popleft()()
+
+    def _ensure_link(self) -> None:
+        if self.link is not None or time.monotonic() < self._retry_at:
+            return
+        try:
+            link = open_transport(self.endpoint_spec)
+        except LinkError as exc:
+            delay = BACKOFF_S[min(self._backoff, len(BACKOFF_S) - 1)]
+            self._backoff += 1
+            self._retry_at = time.monotonic() + delay
+            if self._backoff == 1:
+                log.warning("%s; retrying with backoff", exc)
+            return
+        with self.lock:
+            self.link = link
+            self._link_error = ""
+        self._backoff = 0
+        self._retry_at = 0.0
+        log.info("connected to the autopilot at %s", self.endpoint_spec)
+
+    def _drop_link(self, reason: str) -> None:
+        log.warning("autopilot link %s dropped: %s", self.endpoint_spec, reason)
+        with self.lock:
+            if self.link is not None:
+                self.link.close()
+            self.link = None
+            self._link_error = ""
+            self._retry_at = time.monotonic() + BACKOFF_S[0]
+            self._dispatch(self.core.handle_link_down(time.monotonic()))
+
+    def _flush_link(self) -> None:
+        with self.lock:
+            if self.link is None or self._link_error:
+                return
+            try:
+                self.link.flush()
+            except LinkClosedError as exc:
+                self._link_error = str(exc)
+
+    def _read_link(self, link: Transport) -> None:
+        try:
+            data = link.read()
+        except LinkClosedError as exc:
+            self._link_error = self._link_error or str(exc)
+            return
+        msgs = self.codec.parse(data)
+        with self.lock:
+            self._dispatch(self.core.handle_mavlink(msgs, time.monotonic()))
+            sysid = self.core.model.system_id
+            if sysid and sysid != self.codec.src_system:
+                self.codec = mav.Codec(sysid, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+
+    # --- what the loop thread publishes -------------------------------------------------
+
+    def _publish_ack(self, eff: AckPublish) -> None:
+        eff.ack.at = time.time()
+        self.endpoint.publish_ack(eff.ack, eff.encoding)
+
+    def _trace(self, eff: Executed, written: float, received: float | None) -> None:
+        """Bench: when the handler's first MAVLink message was on the link (unix time), and
+        when its command arrived (when that call ran it: not for one queued behind others)."""
+        record = {"id": eff.request.id, "source": eff.request.source, "at": written}
+        if received is not None:
+            record["received"] = received
+        self.session.put(keys.data(self.config.id, "vehicle", "executed"), messages.encode(record))
+
+    def _emit(self, eff: Emit) -> None:
+        if eff.kind == "log" and isinstance(eff.value, LogRecord):
+            eff.value.at = time.time()
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
+            with self.log_path.open("ab") as f:
+                f.write(msgspec.json.encode(eff.value) + b"\n")
+        elif eff.kind == "stop_agents":
+            notice = AgentStatus(agent="vehicle", vehicle=self.config.id, state="stop_agents",
+                                 detail=str(eff.value), at=time.time())  # fmt: skip
+            key = keys.data(self.config.id, "vehicle", CONTROL_TOPIC)
+            self.session.put(key, messages.encode(notice))
+
+    def close(self) -> None:
+        if self._echo is not None:
+            self._echo.undeclare()
+        self.directory.close()
+        self.endpoint.close()
+        with self.lock:
+            if self.link is not None:
+                self.link.close()
+                self.link = None
+        self._wake_r.close()
+        self._wake_w.close()
