@@ -10,13 +10,16 @@ whose message names the offending field (``$.args.alt_m``).
 
 from __future__ import annotations
 
+import contextlib
+import json
 from typing import Annotated, Any, Literal, TypeVar
 
 import msgspec
 from msgspec import Meta, Struct
 
 from fabric.errors import DecodeError
-from fabric.keys import is_name
+from fabric.salvage import Salvaged
+from fabric.salvage import identity as salvaged_identity
 
 Encoding = Literal["msgpack", "json"]
 AckStatus = Literal["queued", "executing", "done", "rejected", "failed", "expired", "superseded"]
@@ -335,6 +338,7 @@ _any_msgpack = msgspec.msgpack.Decoder()
 _any_json = msgspec.json.Decoder()
 _decoders: dict[type[Any], tuple[Any, Any]] = {}
 _JSON_SPACE = frozenset((b" ", b"\t", b"\n", b"\r", b"\x0b", b"\x0c"))  # bytes.lstrip()'s
+_BOM = b"\xef\xbb\xbf"  # a msgpack command never starts with 0xef (a negative fixint)
 
 
 def sniff(payload: bytes) -> Encoding:
@@ -345,6 +349,8 @@ def sniff(payload: bytes) -> Encoding:
     first = payload[:1]
     if first == b"{":
         return "json"
+    if payload[:3] == _BOM:
+        return "json"  # refused by the decoder, and answered in JSON
     if first not in _JSON_SPACE:
         return "msgpack"  # without copying the payload, as lstrip() would
     return "json" if payload.lstrip()[:1] == b"{" else "msgpack"
@@ -384,10 +390,13 @@ def decode_command(payload: bytes, key_name: str) -> DecodedCommand:
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise DecodeError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES} - at `$`")
     enc = sniff(payload)
+    if payload[:3] == _BOM:
+        raise DecodeError("JSON must not start with a byte order mark (RFC 8259) - at `$`")
     try:
         cmd = (_command_json if enc == "json" else _command_msgpack).decode(payload)
     except (msgspec.MsgspecError, RecursionError, ValueError, TypeError) as exc:
-        raise DecodeError(str(exc)) from None
+        raise DecodeError(printable(str(exc))) from None
+    _refuse_repeated_keys(payload, enc)
     name = canonical_command(key_name)
     if cmd.command is not None and canonical_command(cmd.command) != name:
         raise DecodeError(
@@ -399,23 +408,52 @@ def decode_command(payload: bytes, key_name: str) -> DecodedCommand:
     return DecodedCommand(name=name, command=cmd, encoding=enc)
 
 
-def salvage_identity(payload: bytes) -> tuple[str, str, Encoding] | None:
-    """(source, id, encoding) of a command that failed to decode, when they are readable.
+def printable(text: str, limit: int = 400) -> str:
+    """``text`` with anything that could start a new line or drive a terminal escaped
+    (control characters, line and paragraph separators), cut to ``limit`` characters:
+    what goes into a log line or an ack's detail from the network."""
+    if len(text) > limit:
+        text = text[:limit] + "..."
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
 
-    Lets the vehicle answer a malformed command with a ``rejected`` ack on the right
-    ``ack/<source>`` key. Returns None when the payload is not even a map.
-    """
+
+def _repeated_key(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    seen: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in seen:
+            raise DecodeError(f"key {printable(key, 64)!r} given twice in one object - at `$`")
+        seen[key] = value
+    return seen
+
+
+def _refuse_repeated_keys(payload: bytes, encoding: Encoding) -> None:
+    """A repeated key is refused, not resolved: msgspec would keep the last one, other
+    readers (a log, a proxy) the first. JSON commands are rare: every object is checked;
+    msgpack, the hot path, at the top level (source, id, priority live there)."""
+    if encoding == "json":
+        # msgspec read it: what json cannot read (a depth) is not a repeated key
+        with contextlib.suppress(ValueError, RecursionError):
+            json.loads(payload, object_pairs_hook=_repeated_key)
+        return
+    first = payload[0]
+    declared = first & 0x0F if 0x80 <= first <= 0x8F else int.from_bytes(
+        payload[1 : 3 if first == 0xDE else 5], "big")  # fmt: skip
+    read = _any_msgpack.decode(payload)
+    if isinstance(read, dict) and len(read) != declared:
+        raise DecodeError("a key is given twice in the command's map - at `$`")
+
+
+def salvage(payload: bytes) -> Salvaged | None:
+    """Who to answer about a command that failed to decode (see :mod:`fabric.salvage`):
+    None when its source cannot be read."""
     if len(payload) > MAX_PAYLOAD_BYTES:
         return None
-    enc = sniff(payload)
-    try:
-        raw = (_any_json if enc == "json" else _any_msgpack).decode(payload)
-    except (msgspec.MsgspecError, RecursionError, ValueError, TypeError):
-        return None
-    if not isinstance(raw, dict):
-        return None
-    source = raw.get("source", "anonymous")
-    ident = raw.get("id", "")
-    if not is_name(source) or not isinstance(ident, str) or len(ident) > 64:
-        return None
-    return source, ident, enc
+    return salvaged_identity(payload, sniff(payload))
+
+
+def salvage_identity(payload: bytes) -> tuple[str, str, Encoding] | None:
+    """:func:`salvage` without its note."""
+    found = salvage(payload)
+    return None if found is None else (found.source, found.id, found.encoding)

@@ -187,7 +187,8 @@ class Pair:
 def check_lives(pair: Pair, final: bool) -> None:
     """Every command's acks so far are one life: refused (rejected, expired) on arrival
     until accepted, then queued, maybe executing, and at most one terminal ack after which
-    nothing comes; ``final``: every accepted command has ended."""
+    nothing comes but refusals of other commands sent under the same id; ``final``: every
+    accepted command has ended."""
     history: dict[tuple[str, str], list[str]] = {}
     for ack in pair.acks:
         history.setdefault((ack.source, ack.id), []).append(ack.status)
@@ -197,8 +198,8 @@ def check_lives(pair: Pair, final: bool) -> None:
         life = seen[refused:]
         if not life:
             continue
-        ended = [s for s in life if s in messages.TERMINAL]
-        assert len(ended) <= 1, (key, seen)
-        assert life[: len(life) - len(ended)] in (["queued"], ["queued", "executing"]), (key, seen)
+        end = next((i for i, s in enumerate(life) if s in messages.TERMINAL), len(life))
+        assert set(life[end + 1 :]) <= {"rejected"}, (key, seen)  # the id reused: refused
+        assert life[:end] in (["queued"], ["queued", "executing"]), (key, seen)
         if final:
-            assert ended, (key, seen)
+            assert end < len(life), (key, seen)

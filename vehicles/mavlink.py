@@ -304,6 +304,13 @@ class SpeedType(IntEnum):
     DESCENT_SPEED = 3
 
 
+class MavParamType(IntEnum):
+    """MAV_PARAM_TYPE of PARAM_SET / PARAM_VALUE (those ArduCopter's FENCE_* use)."""
+
+    INT8 = 2
+    REAL32 = 9
+
+
 class SysSensor(IntFlag):
     """MAV_SYS_STATUS_SENSOR bits of SYS_STATUS."""
 

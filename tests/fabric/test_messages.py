@@ -164,7 +164,8 @@ def test_salvage_identity_of_malformed_command() -> None:
     )
     assert m.salvage_identity(m.encode({"id": "k", "args": 3})) == ("anonymous", "k", "msgpack")
     assert m.salvage_identity(b"\xff\x00") is None
-    assert m.salvage_identity(b'{"source": "NOT OK"}') is None
+    assert m.salvage_identity(b'{"source": "NOT OK"}') == ("not-ok", "", "json")
+    assert m.salvage_identity(b'{"source": 3, "id": "k", "x": NaN}') is None
 
 
 JSONISH = st.recursive(

@@ -25,6 +25,7 @@ PINNED: list[tuple[type[enum.Enum], str]] = [
     (mav.MissionState, "MISSION_STATE_"),
     (mav.DataStream, "MAV_DATA_STREAM_"),
     (mav.SpeedType, "SPEED_TYPE_"),
+    (mav.MavParamType, "MAV_PARAM_TYPE_"),
     (mav.EkfFlag, "EKF_"),
     (mav.GimbalFlag, "GIMBAL_MANAGER_FLAGS_"),
     (mav.TypeMask, "POSITION_TARGET_TYPEMASK_"),

@@ -246,9 +246,22 @@ def test_set_mode_is_done_when_the_heartbeat_shows_it() -> None:
 def test_set_mode_names_the_known_modes_when_unknown() -> None:
     pair = Pair()
     ack = pair.command("set_mode", {"mode": "barrel_roll"})
-    assert ack.status == "failed"
+    assert ack.status == "rejected"
     assert "unknown mode 'barrel_roll'" in ack.detail
     assert "GUIDED" in ack.detail
+    assert pair.core.status().rejected == {"arguments": 1}
+
+
+def test_an_unknown_mode_is_refused_before_it_takes_motion_control() -> None:
+    pair = Pair()
+    pair.airborne(5.0, source="croprow", priority=1)
+    moving = pair.send("move_by", {"forward_m": 20.0}, source="croprow", priority=1)
+    pair.run(1.0)
+    ack = pair.command("set_mode", {"mode": "warp"}, source="intruder", priority=200)
+    assert ack.status == "rejected"
+    assert pair.status().controller == "croprow"
+    assert pair.wait_terminal(moving, 30.0).status == "done"  # never preempted
+    assert pair.command("set_mode", {"mode": "loiter"}, priority=5).status == "done"
 
 
 def test_hold_stops_the_copter() -> None:

@@ -13,7 +13,8 @@ from pairing import WALL0, Pair, check_lives
 
 from fabric import messages
 from fabric.messages import MAX_PAYLOAD_BYTES, Command
-from vehicles.agent.config import Access, VehicleConfig
+from vehicles.agent.config import Access, ControllerLoss, VehicleConfig
+from vehicles.mavlink import CopterMode
 
 
 def encode(**fields: Any) -> bytes:
@@ -85,7 +86,9 @@ def test_bad_commands_are_rejected_with_a_reason_and_counted(
         (b"{not json", "decode"),
         (b"", "decode"),
         (b"[1, 2, 3]", "decode"),
-        (b'{"source": "NOT A NAME", "args": 1}', "decode"),
+        (b'{"source": 7, "id": "1", "args": 1}', "decode"),  # a source that is no string
+        # too deep to decode, and the source lies beyond what the salvage reads
+        (b'{"args": ' + b"[[]," * 1200 + b"]" * 1200 + b', "source": "agent"}', "decode"),
         (encode(args={"pad": "x" * MAX_PAYLOAD_BYTES}, source="agent"), "oversized"),
     ],
 )
@@ -98,6 +101,124 @@ def test_input_without_a_readable_source_is_counted_and_dropped(
     assert len(pair.acks) == before
     assert pair.core.status().rejected == {counter: 1}
     assert not pair.sim.armed
+
+
+def _msgpack_map(*pairs: tuple[str, Any]) -> bytes:
+    """A msgpack map written by hand (a key may repeat, as msgspec never writes it)."""
+    assert len(pairs) < 16
+    body = b"".join(messages.encode(k) + messages.encode(v) for k, v in pairs)
+    return bytes([0x80 | len(pairs)]) + body
+
+
+DEEP_JSON = b'{"source": "agent", "id": "1", "args": {"x": ' + b"[" * 5000 + b"]" * 5000 + b"}}"
+
+
+def _deep_msgpack() -> bytes:
+    head = _msgpack_map(("source", "agent"), ("id", "1"), ("args", {}))
+    return head[:-1] + b"\x81" + messages.encode("x") + b"\x91" * 5000 + b"\x90"
+
+
+@pytest.mark.parametrize(
+    ("payload", "source", "cid", "counter", "reason"),
+    [
+        (json.dumps({"source": "agent", "id": "x" * 65}).encode(), "agent", "x" * 64, "decode",
+         "its id is longer than 64 characters: answered under the first 64"),
+        (b'{"source": "agent", "id": "1", "args": {"alt_m": NaN}}', "agent", "1", "decode",
+         "malformed command: JSON is malformed"),
+        (b'{"source": "agent", "id": "1", "args": {"alt_m": 1e999}}', "agent", "1", "decode",
+         "Number out of range - at `$.args"),
+        (b'{"source": "agent", "id": "1", "priority": 1e999}', "agent", "1", "decode",
+         "Number out of range - at `$.priority`"),
+        (DEEP_JSON, "agent", "1", "decode", "maximum recursion depth exceeded"),
+        (_deep_msgpack(), "agent", "1", "decode", "maximum recursion depth exceeded"),
+        (b'\xef\xbb\xbf{"source": "agent", "id": "1"}', "agent", "1", "decode",
+         "JSON must not start with a byte order mark"),
+        (b'{"source": "Fuzz Bot", "id": "1"}', "fuzz-bot", "1", "decode",
+         "source 'Fuzz Bot' is not a name: answered as 'fuzz-bot'"),
+        (b'{"source": "agent", "id": 7}', "agent", "7", "decode", "Expected `str`, got `int`"),
+        (b'{"source": "fuzz", "source": "agent", "id": "1"}', "agent", "1", "decode",
+         "key 'source' given twice in one object"),
+        (b'{"source": "agent", "id": "1", "args": {"alt_m": 5, "alt_m": 500}}', "agent", "1",
+         "decode", "key 'alt_m' given twice in one object"),
+        (_msgpack_map(("source", "fuzz"), ("id", "1"), ("source", "agent")), "agent", "1",
+         "decode", "a key is given twice in the command's map"),
+        (encode(source="vehicle", id="hold-1"), "vehicle", "claimed:hold-1", "reserved",
+         "source 'vehicle' is reserved for the vehicle agent's own commands: a network command "
+         "may not use it (answered as 'claimed:hold-1')"),
+        (b'{"source": "Vehicle", "id": "rtl-1", "x": 1}', "vehicle", "claimed:rtl-1", "decode",
+         "answered as 'vehicle') (answered as 'claimed:rtl-1')"),
+    ],
+    ids=["long-id", "nan", "1e999-arg", "1e999-priority", "deep-json",
+         "deep-msgpack", "bom", "bad-source", "int-id", "repeated-source", "repeated-arg",
+         "repeated-msgpack", "reserved-source", "reserved-sanitised"],
+)  # fmt: skip
+def test_every_input_whose_source_and_id_are_readable_is_answered(
+    payload: bytes, source: str, cid: str, counter: str, reason: str
+) -> None:
+    pair = ready()
+    pair.raw("takeoff", payload)
+    (ack,) = pair.of(source)
+    assert (ack.id, ack.status) == (cid, "rejected")
+    assert reason in ack.detail
+    assert ack.detail.isprintable()
+    assert pair.core.status().rejected == {counter: 1}
+    assert not pair.sim.armed
+
+
+def test_a_refusal_never_carries_a_raw_line_break_into_a_log_or_an_ack(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    pair = ready()
+    forged = "x\n2026-01-01 00:00:00 WARNING vehicles.agent.core: forged\u2028\x1b[31m"
+    pair.raw("arm", json.dumps({"source": "agent", "id": "1", forged: 1}).encode())
+    (ack,) = pair.of("agent")
+    assert ack.status == "rejected"
+    assert ack.detail.isprintable()
+    assert "\\n2026-01-01" in ack.detail
+    pair.raw("arm" + forged, json.dumps({"source": 5, forged: 1}).encode())  # unanswerable
+    assert caplog.records
+    for record in caplog.records:
+        assert record.getMessage().isprintable(), record.getMessage()
+
+
+def test_no_network_command_can_use_the_vehicles_own_ids_or_source() -> None:
+    """The probe's attack: the next hold-K / rtl-K ids, sent as source vehicle, were
+    swallowed by the duplicate table, and the failsafe's own hold and RTL never ran."""
+    pair = Pair(VehicleConfig(id="1", system_id=1, arm_wait_s=30.0,
+                              controller_loss=ControllerLoss(rtl_after_s=2.0)))  # fmt: skip
+    pair.airborne(5.0, source="croprow")
+    pair.send("move_by", {"forward_m": 30.0}, source="croprow")
+    for k in range(1, 200):
+        for name in ("hold", "rtl"):
+            pair.send("get_position", source="vehicle", id=f"{name}-{k}")
+            claim = {"source": "Vehicle", "id": f"{name}-{k}"}  # sanitised to vehicle
+            pair.raw("get_position", json.dumps(claim).encode())
+    assert pair.core.status().rejected == {"reserved": 199 * 2, "decode": 199 * 2}
+    pair._effects(pair.core.handle_agent("croprow", False, pair.t))  # its controller dies
+    own = [a for a in pair.of("vehicle") if a.command in ("hold", "rtl")]
+    hold = own[0]
+    assert hold.command == "hold"
+    assert pair.wait_terminal(hold.id, 15.0).status == "done"
+    pair.run_until(lambda: pair.sim.ctl.mode == CopterMode.RTL, 5.0)
+    assert pair.sim.ctl.mode == CopterMode.RTL
+    rtl = next(a for a in pair.of("vehicle") if a.command == "rtl" and a.status == "queued")
+    assert pair.wait_terminal(rtl.id, 120.0).status == "done"
+    assert not pair.sim.armed
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.text(max_size=12) | st.sampled_from(["hold-1", "rtl-1", "hold-2", "rtl-2"]),
+                max_size=20))  # fmt: skip
+def test_whatever_ids_claim_the_vehicles_source_its_own_hold_still_runs(ids: list[str]) -> None:
+    pair = Pair(VehicleConfig(id="1", system_id=1, arm_wait_s=30.0,
+                              controller_loss=ControllerLoss(rtl_after_s=60.0)))  # fmt: skip
+    pair.airborne(3.0, source="croprow")
+    for cid in ids:
+        pair.send("hold", source="vehicle", id=cid or None)
+    assert not any(a.status in ("queued", "executing") for a in pair.of("vehicle"))
+    pair._effects(pair.core.handle_agent("croprow", False, pair.t))
+    hold = next(a for a in pair.of("vehicle") if a.status == "queued")
+    assert pair.wait_terminal(hold.id, 15.0).status == "done"
 
 
 def test_the_counters_reach_the_status_telemetry() -> None:
@@ -177,13 +298,20 @@ def test_a_queued_command_whose_ttl_elapses_is_expired_never_run() -> None:
     assert pair.sim.gimbal_pitch_deg == 0.0
 
 
-def test_a_resent_id_that_is_now_malformed_is_still_a_duplicate() -> None:
+def test_another_command_under_a_used_id_is_rejected_a_resend_ignored() -> None:
     pair = ready()
     pair.send("gimbal", {"pitch_deg": -10.0}, id="g1")
-    pair.send("gimbal", {"pitch_deg": "down"}, id="g1")
-    pair.raw("gimbal", b'{"id": "g1", "source": "agent", "bogus": 1}')
-    assert pair.statuses("g1") == ["queued", "executing", "done"]
-    assert pair.core.status().rejected == {"duplicate": 2}
+    pair.send("gimbal", {"pitch_deg": -10.0}, id="g1")  # the same again: a re-send
+    pair.send("gimbal", {"pitch_deg": "down"}, id="g1")  # another (malformed) command
+    pair.send("get_position", id="g1")  # another command
+    acks = [a for a in pair.acks if a.id == "g1"]
+    assert [a.status for a in acks] == ["queued", "executing", "done", "rejected", "rejected"]
+    assert "malformed" not in acks[3].detail
+    assert "$.args.pitch_deg" in acks[3].detail
+    assert acks[4].detail == (
+        "id 'g1' of agent was already used for another command (gimbal): ids are unique per source"
+    )
+    assert pair.core.status().rejected == {"duplicate": 1, "arguments": 1, "reused": 1}
 
 
 def test_a_resent_command_runs_once_and_is_counted_as_duplicate() -> None:

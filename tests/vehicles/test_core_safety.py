@@ -153,12 +153,48 @@ def test_a_gcs_source_that_vanishes_gets_a_hold_but_no_rtl() -> None:
     assert pair.sim.armed
 
 
-def test_a_source_that_vanishes_without_holding_control_changes_nothing() -> None:
+def test_a_source_that_never_commanded_motion_vanishing_changes_nothing() -> None:
     pair = flying(cfg=loss_config(1.0), source="vision")
-    pair.run(4.0)  # vision's lease lapsed
-    pair._effects(pair.core.handle_agent("vision", False, pair.t))
+    assert pair.command("get_position", source="ndvi").status == "done"
     pair._effects(pair.core.handle_agent("ndvi", False, pair.t))
+    pair._effects(pair.core.handle_agent("stranger", False, pair.t))
     pair.run(3.0)
+    assert pair.of("vehicle") == []
+
+
+def test_the_controller_vanishing_after_its_lease_is_still_a_controller_loss() -> None:
+    """As PX4's offboard loss: whenever it stops, not only within the 3 s lease."""
+    pair = flying(cfg=loss_config(2.0), source="vision")
+    assert pair.command("set_position", {"north_m": 3.0, "down_m": -5.0},
+                        source="vision").status == "done"  # fmt: skip
+    pair.run(5.0)  # 5 s after its last set_position finished: the lease is long over
+    assert pair.core.executor.holder(pair.t) is None
+    gone = pair.t
+    pair._effects(pair.core.handle_agent("vision", False, pair.t))
+    hold = next(a for a in pair.of("vehicle") if a.command == "hold")
+    assert pair.wait_terminal(hold.id, 15.0).status == "done"
+    pair.run_until(lambda: pair.sim.ctl.mode == CopterMode.RTL, 10.0)
+    assert pair.sim.ctl.mode == CopterMode.RTL
+    assert pair.t - gone == pytest.approx(2.0, abs=0.1)
+
+
+def test_after_its_lease_the_controller_vanishing_outside_guided_changes_nothing() -> None:
+    pair = flying(cfg=loss_config(1.0), source="vision")
+    pair.pilot_mode(CopterMode.LOITER)  # a pilot flies it now (or AUTO: the autopilot)
+    pair.run_until(lambda: pair.core.model.custom_mode == CopterMode.LOITER, 3.0)
+    pair.run(4.0)
+    pair._effects(pair.core.handle_agent("vision", False, pair.t))
+    pair.run(3.0)
+    assert pair.of("vehicle") == []
+
+
+def test_landing_ends_the_controllers_responsibility() -> None:
+    pair = flying(cfg=loss_config(1.0), source="vision")
+    assert pair.command("land", source="vision").status == "done"
+    pair.run(4.0)
+    assert pair.core.executor.commander == ""
+    pair._effects(pair.core.handle_agent("vision", False, pair.t))
+    pair.run(2.0)
     assert pair.of("vehicle") == []
 
 
@@ -256,6 +292,33 @@ def test_the_internal_safety_source_outranks_every_network_priority() -> None:
     ack = pair.command("move_by", {"right_m": 1.0}, source="other", priority=255, max_s=1.0)
     assert ack.status == "rejected"
     assert "held by vehicle" in ack.detail
+
+
+def test_rtl_from_any_source_is_accepted_during_the_vehicles_own_hold() -> None:
+    """As ArduPilot takes RTL from any ground station at any time: a safety action is
+    never refused for arbitration."""
+    pair = flying(cfg=loss_config(30.0), source="vision", priority=200)
+    pair.send("move_by", {"forward_m": 30.0}, source="vision", priority=200)
+    pair.run(1.0)
+    pair._effects(pair.core.handle_agent("vision", False, pair.t))
+    hold = next(a for a in pair.of("vehicle") if a.command == "hold")
+    assert pair.terminal(hold.id) is None  # still braking
+    ack = pair.command("rtl", source="ndvi", max_s=120.0)
+    assert ack.status == "done", ack
+    assert pair.statuses(hold.id)[-1] == "superseded"
+    assert not pair.sim.armed
+    assert not any(a.command == "rtl" for a in pair.of("vehicle"))  # no second RTL
+
+
+def test_land_from_a_low_priority_source_preempts_a_higher_ones_motion() -> None:
+    pair = flying(source="operator", priority=100)
+    moving = pair.send("move_by", {"forward_m": 30.0}, source="operator", priority=100)
+    pair.run(1.0)
+    assert pair.command("move_by", {"right_m": 1.0}, source="ndvi").status == "rejected"
+    ack = pair.command("land", source="ndvi", max_s=120.0)
+    assert ack.status == "done", ack
+    assert pair.statuses(moving)[-1] == "superseded"
+    assert pair.sim.ctl.mode == CopterMode.LAND
 
 
 # --- the agent's own limits --------------------------------------------------------------

@@ -285,8 +285,8 @@ def test_a_resent_command_is_ignored_while_queued_running_or_after_it_ended() ->
     assert acks(ex.submit(req("1", "b"), 1.2)) == [("1", "queued"), ("1", "executing")]
 
 
-def test_remembered_ids_are_bounded_per_source() -> None:
-    ex = Executor(ExecutorConfig(remember_ids=2))
+def test_remembered_ids_are_bounded_per_trusted_source() -> None:
+    ex = Executor(ExecutorConfig(remember_ids=2, trusted=frozenset({"a"})))
     for i in range(3):
         ex.submit(req(str(i)), 0.0)
         ex.finish("a", str(i), True, "", None, 0.0)
@@ -301,6 +301,68 @@ def test_a_full_queue_rejects_and_names_the_source() -> None:
     assert acks(out) == [("4", "rejected")]
     assert detail(out, "4", "rejected") == "queue of a full (2)"
     assert acks(ex.submit(req("1", "b"), 0.0)) == [("1", "queued"), ("1", "executing")]
+
+
+def test_unauthenticated_sources_share_one_allowance_of_sources() -> None:
+    ex = Executor(ExecutorConfig(max_sources=2))
+    submit_all(ex, req("1", "a", "motion"), req("1", "b"), req("2", "b"))  # a and b busy
+    out = ex.submit(req("1", "c"), 0.0)
+    assert acks(out) == [("1", "rejected")]
+    assert detail(out, "1", "rejected") == (
+        "too many sources: 2 unauthenticated sources have commands queued or running (the "
+        "limit they share)"
+    )
+    assert ex.refused == {"sources": 1}
+    ex.trust(["t"])
+    assert acks(ex.submit(req("1", "t"), 0.0)) == [("1", "queued"), ("1", "executing")]
+    ex.finish("b", "1", True, "", None, 1.0)
+    ex.finish("b", "2", True, "", None, 1.0)  # b is idle again: its place is free
+    assert acks(ex.submit(req("2", "c"), 1.0)) == [("2", "queued"), ("2", "executing")]
+
+
+def test_unauthenticated_sources_share_one_allowance_of_queued_commands() -> None:
+    ex = Executor(ExecutorConfig(max_queued=3, max_queue=2, trusted=frozenset({"t"})))
+    submit_all(ex, req("1", "a"), req("2", "a"), req("3", "a"), req("1", "b"), req("2", "b"))
+    out = ex.submit(req("3", "b"), 0.0)  # a waits with 2, b with 1: 3 in all
+    assert detail(out, "3", "rejected") == (
+        "the queue unauthenticated sources share is full (3 commands waiting)")  # fmt: skip
+    out = ex.submit(req("4", "a"), 0.0)
+    assert detail(out, "4", "rejected") == "queue of a full (2)"
+    assert acks(ex.submit(req("1", "c"), 0.0)) == [("1", "queued"), ("1", "executing")]
+    submit_all(ex, req("1", "t"), req("2", "t"), req("3", "t"))  # its own queue
+    assert acks(ex.submit(req("4", "t"), 0.0)) == [("4", "rejected")]
+    assert ex.refused == {"queued": 1, "queue": 2}
+
+
+def test_remembered_ids_of_unauthenticated_sources_are_bounded_in_all() -> None:
+    ex = Executor(ExecutorConfig(remember_shared_ids=3))
+    for source in ("a", "b", "c", "d"):
+        ex.submit(req("1", source), 0.0)
+        ex.finish(source, "1", True, "", None, 0.0)
+    assert ex.submit(req("1", "d"), 1.0) == []  # remembered
+    assert acks(ex.submit(req("1", "a"), 1.0)) == [("1", "queued"), ("1", "executing")]
+
+
+def test_a_flood_of_sources_leaves_no_state_behind() -> None:
+    ex = Executor()
+    for i in range(20_000):
+        ex.submit(req("x", f"s{i}"), 0.0)
+        ex.finish(f"s{i}", "x", True, "", None, 0.0)
+    assert ex.queues == {}
+    assert ex.running == {}
+    assert len(ex._seen_shared) == ExecutorConfig().remember_shared_ids
+    assert ex._seen == {}
+
+
+def test_rtl_and_land_are_never_refused_for_arbitration() -> None:
+    ex = Executor()
+    ex.submit(req("m", "op", "motion", priority=200), 0.0)
+    out = ex.submit(req("r", "vision", "motion", priority=0, name="rtl"), 0.1)
+    assert acks(out) == [("m", "superseded"), ("r", "queued"), ("r", "executing")]
+    assert ex.holder(0.2).source == "vision"  # type: ignore[union-attr]
+    out = ex.submit(req("l", "ndvi", "motion", priority=0, name="land"), 0.3)
+    assert acks(out) == [("r", "superseded"), ("l", "queued"), ("l", "executing")]
+    assert acks(ex.submit(req("h", "x", "motion", name="hold"), 0.4)) == [("h", "rejected")]
 
 
 # --- cancel_all, source_gone -------------------------------------------------------------
@@ -339,11 +401,28 @@ def test_source_gone_reports_the_holder_only() -> None:
     assert ex.source_gone("vision", 1.1) == []  # once
 
 
-def test_source_gone_after_the_lease_lapsed_is_not_a_controller_loss() -> None:
+def test_source_gone_after_the_lease_lapsed_is_a_loss_of_the_commander() -> None:
     ex = Executor(ExecutorConfig(lease_s=3.0))
     ex.submit(req("m", "vision", "motion"), 0.0)
     ex.finish("vision", "m", True, "", None, 1.0)
-    assert ex.source_gone("vision", 4.0) == []
+    assert ex.holder(5.0) is None
+    assert ex.commander == "vision"
+    (lost,) = ex.source_gone("vision", 5.0)
+    assert lost == ControllerLost(
+        "vision", "vision, in control since its last motion command, went offline", leased=False
+    )
+    assert ex.source_gone("vision", 5.1) == []  # once
+
+
+def test_the_commander_changes_when_another_source_takes_control() -> None:
+    ex = Executor(ExecutorConfig(lease_s=3.0))
+    ex.submit(req("m", "vision", "motion"), 0.0)
+    ex.finish("vision", "m", True, "", None, 1.0)
+    ex.submit(req("n", "operator", "motion"), 5.0)  # after vision's lease: any priority
+    ex.finish("operator", "n", True, "", None, 6.0)
+    assert ex.commander == "operator"
+    assert ex.source_gone("vision", 10.0) == []
+    assert [type(e) for e in ex.source_gone("operator", 10.0)] == [ControllerLost]
 
 
 def test_source_gone_ends_the_lost_holders_motion() -> None:

@@ -20,6 +20,8 @@ class Safety(Struct, forbid_unknown_fields=True, frozen=True):
     radius_m: Annotated[float, Meta(gt=0)] = 1000.0  # from home
     speed_cap_m_s: Annotated[float, Meta(gt=0)] = 15.0
     min_alt_m: Annotated[float, Meta(ge=0)] = 0.0  # floor for position targets while flying
+    # set the autopilot's own fence (FENCE_*) to these limits with PARAM_SET at link-up
+    autopilot_fence: bool = False
 
 
 class ControllerLoss(Struct, forbid_unknown_fields=True, frozen=True):
@@ -44,6 +46,18 @@ class Tolerances(Struct, forbid_unknown_fields=True, frozen=True):
     velocity_m_s: Annotated[float, Meta(gt=0)] = 0.3
 
 
+class Limits(Struct, forbid_unknown_fields=True, frozen=True):
+    """What the vehicle agent holds for sources: each authenticated source has its own
+    queue and id table; every other source shares one allowance (a flood of invented
+    source names meets these, and each refusal names the limit)."""
+
+    queue_per_source: Annotated[int, Meta(ge=1, le=65_536)] = 64  # commands waiting
+    remember_ids: Annotated[int, Meta(ge=1, le=1_000_000)] = 4096  # per authenticated source
+    max_sources: Annotated[int, Meta(ge=1, le=65_536)] = 64  # unauthenticated, busy at once
+    max_queued: Annotated[int, Meta(ge=1, le=1_000_000)] = 256  # theirs, waiting, in all
+    remember_shared_ids: Annotated[int, Meta(ge=1, le=1_000_000)] = 16_384  # theirs, in all
+
+
 class Access(Struct, forbid_unknown_fields=True, frozen=True):
     """Defence in depth for peer mode without a router: empty lists allow everything."""
 
@@ -60,6 +74,7 @@ class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     rates: Rates = Rates()
     tolerances: Tolerances = Tolerances()
     access: Access = Access()
+    limits: Limits = Limits()
     lease_s: Annotated[float, Meta(gt=0)] = 3.0
     arm_wait_s: Annotated[float, Meta(ge=0)] = 60.0  # ArduCopter's EKF takes ~40 s
     rtl_timeout_s: Annotated[float, Meta(gt=0)] = 600.0
@@ -67,6 +82,8 @@ class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     spray_pwm: tuple[int, int] = (1000, 2000)
     plugins: list[str] = []
     log_path: str = ""  # flight log (JSON lines); "" = $XDG_STATE_HOME/uav-fabric/flight-<id>.log
+    log_max_bytes: Annotated[int, Meta(ge=4096)] = 64 * 1024 * 1024  # then it rotates
+    log_keep: Annotated[int, Meta(ge=0, le=100)] = 3  # rotated files kept (.1 newest)
 
 
 def replace(config: VehicleConfig, **changes: object) -> VehicleConfig:

@@ -7,7 +7,15 @@ gives it to the :class:`~vehicles.agent.executor.Executor`. The executor's ``Sta
 become :class:`~vehicles.agent.flow.FlowRunner` s driving the command's handler; MAVLink from
 the autopilot updates the :class:`~vehicles.agent.model.AutopilotModel` and wakes the flows.
 ``tick`` does the timers: telemetry rates, our heartbeat, stream requests, link loss,
-TTLs, and controller loss (hold, then RTL after ``controller_loss.rtl_after_s``).
+TTLs, and controller loss (hold, then RTL after ``controller_loss.rtl_after_s``), and
+checks the :class:`~vehicles.agent.fence.Fence` on every new position (a breach: brake
+and hold, then RTL).
+
+The vehicle's own commands (hold, RTL) run under the reserved source ``vehicle``, which
+no network command may claim, and outside the duplicate-id tables. The controlling
+source is the one that last took motion control while airborne: it stays so after its
+lease, until another takes over or the vehicle lands, and its loss is a controller loss
+whenever it happens (after the lease, in GUIDED only: in AUTO the autopilot flies on).
 Nothing here reads a clock: ``now`` (monotonic) and ``wall`` (unix) are passed in.
 """
 
@@ -35,6 +43,7 @@ from vehicles.agent.executor import (
     Request,
 )
 from vehicles.agent.executor import Start as StartFlow
+from vehicles.agent.fence import Fence, FenceParams
 from vehicles.agent.flow import Context, Emit, FlowRunner
 from vehicles.agent.model import LINK_TIMEOUT_S, AutopilotModel
 from vehicles.agent.registry import REGISTRY, ArgumentError, Registry
@@ -44,6 +53,8 @@ log = logging.getLogger(__name__)
 
 INTERNAL_SOURCE = "vehicle"
 INTERNAL_PRIORITY = 1_000  # above any network priority (0..255)
+RESERVED_SOURCES = frozenset({INTERNAL_SOURCE})  # no network command may claim these
+CLAIMED = "claimed:"  # prefixes the id of a refusal answered under a reserved source
 
 
 # Effects are plain slotted records: built several times per command, and a frozen
@@ -84,7 +95,14 @@ class VehicleCore:
         self.config = config
         self.registry = registry
         self.model = AutopilotModel(system_id=config.system_id)
-        self.executor = Executor(ExecutorConfig(lease_s=config.lease_s))
+        self.executor = Executor(_executor_config(config))
+        # sources a network command may not claim (the authority may add the GCS ones)
+        self.reserved: set[str] = set(RESERVED_SOURCES)
+        self.fence = Fence(config.safety)
+        self.fence_params = FenceParams(config.safety) if config.safety.autopilot_fence else None
+        self._fence_checked = -1  # the model version the fence last saw
+        self._fence_rtl = False  # a breach's hold is running: RTL once it is done
+        self._internal_ids = itertools.count(1)
         self.rejected: Counter[str] = Counter()
         self.flows: dict[tuple[str, str], FlowRunner] = {}
         self._now = now
@@ -98,8 +116,10 @@ class VehicleCore:
         self._last_status: tuple[Any, ...] = ()
         self._rtl_at: float | None = None
         self._lost_source = ""
+        self._rtl_why = ""  # what the next internal RTL is for (logged)
         self._setpoint_at: dict[str, float] = {}
         self._model_version = 0  # counts the model's updates: a safety check stays valid
+        self._fingerprint = 0  # of the payload being admitted (a re-send, or another command)
 
     # --- commands ----------------------------------------------------------------------
 
@@ -115,13 +135,19 @@ class VehicleCore:
 
     def _reject(self, reason: str, counter: str, ident: tuple[str, str, str], name: str) -> None:
         source, cmd_id, enc = ident
-        if self.executor.known(source, cmd_id):
-            # a re-send of a command we have (whatever it says now): answering it would put
-            # a second terminal ack on the first one's id
+        seen = self.executor.remembered(source, cmd_id)
+        if seen is not None and seen[0] == self._fingerprint:
+            # a re-send of a command we have: answering it would put a second terminal
+            # ack on the first one's id (another command under that id is answered)
             self.executor.duplicates += 1
             return
         self.rejected[counter] += 1
         cmd_id = cmd_id or f"auto-{next(self._auto_ids)}"  # as an accepted one would get
+        if source in self.reserved:
+            # answered where the claim points (the vehicle's own ack key), never under an id
+            # of the vehicle's own commands: a watcher must not read it as theirs
+            cmd_id = f"{CLAIMED}{cmd_id}"
+            reason = f"{reason} (answered as {cmd_id!r})"
         ack = Ack(id=cmd_id, command=name, status="rejected", vehicle=self.vehicle,
                   source=source, detail=reason)  # fmt: skip
         self._out.append(AckPublish(ack, enc))  # type: ignore[arg-type]
@@ -132,28 +158,24 @@ class VehicleCore:
             log.warning("command of %d bytes on %s dropped", len(payload), key_name)
             return None
         registered = self.registry.get(key_name)
+        self._fingerprint = fingerprint = hash((key_name, payload))  # a re-send, or another
         try:
             if registered is None:  # registered names are snake_case already
                 keys.validate_name(key_name, "command name")
         except InvalidKeyError as exc:
-            who = messages.salvage_identity(payload)
-            if who is None:
-                self.rejected["key"] += 1
-                return None
-            self._reject(f"{exc} (command names in keys are snake_case)", "key", who, key_name)
+            reason = f"{messages.printable(str(exc))} (command names in keys are snake_case)"
+            self._refuse_undecoded(reason, "key", payload, key_name)
             return None
         try:
             decoded = messages.decode_command(payload, key_name)
         except DecodeError as exc:
-            who = messages.salvage_identity(payload)
-            if who is None:
-                self.rejected["decode"] += 1  # no source to answer: logged and counted
-                log.warning("undecodable command on %s: %s", key_name, exc)
-                return None
-            self._reject(f"malformed command: {exc}", "decode", who, key_name)
+            self._refuse_undecoded(f"malformed command: {exc}", "decode", payload, key_name)
             return None
         cmd, name = decoded.command, decoded.name
         ident = (cmd.source, cmd.id or f"auto-{next(self._auto_ids)}", decoded.encoding)
+        if reason := self._reserved(cmd.source):
+            self._reject(reason, "reserved", ident, name)
+            return None
         if reason := self._access(cmd.source, name):
             self._reject(reason, "access", ident, name)
             return None
@@ -180,11 +202,30 @@ class VehicleCore:
             age = max(0.0, wall - cmd.issued_at) if cmd.issued_at is not None else 0.0
             expires = now + cmd.ttl_s - age
         priority = self._priority(cmd.source, cmd.priority, spec.kind != "plain", now)
-        meta: dict[str, Any] = {"checked": self._model_version}
+        meta: dict[str, Any] = {"checked": self._model_version, "fingerprint": fingerprint}
         if not cmd.id:
             meta["auto_id"] = True
         return Request(ident[1], cmd.source, name, args, priority, spec.kind,
                        decoded.encoding, now, expires, meta)  # fmt: skip
+
+    def _refuse_undecoded(self, reason: str, counter: str, payload: bytes, key_name: str) -> None:
+        """A command that did not decode: answered when its source can be read, counted."""
+        who = messages.salvage(payload)
+        if who is None:
+            self.rejected[counter] += 1  # no source to answer: logged and counted
+            log.warning("unanswerable command on %s: %s", messages.printable(repr(key_name)),
+                        reason)  # fmt: skip
+            return
+        if who.note:
+            reason = f"{reason} ({who.note})"
+        self._reject(reason, counter, (who.source, who.id, who.encoding), key_name)
+
+    def _reserved(self, source: str) -> str:
+        """Why ``source`` may not be claimed by a network command ("" when it may)."""
+        if source in self.reserved:
+            return (f"source {source!r} is reserved for the vehicle agent's own commands: "
+                    "a network command may not use it")  # fmt: skip
+        return ""
 
     def _priority(self, source: str, priority: int, motion: bool, now: float) -> int:
         """A ground station may always take over from the vehicle's own hold or RTL (as a
@@ -209,10 +250,13 @@ class VehicleCore:
         return ""
 
     def submit_internal(self, name: str, now: float) -> None:
+        """The vehicle's own command: its source is reserved, its ids are no network
+        command's business (no duplicate table), its priority above any network one."""
         spec = self.registry.get(name)
         assert spec is not None
-        req = Request(f"{name}-{next(self._auto_ids)}", INTERNAL_SOURCE, name,
-                      self.registry.validate(spec, {}), INTERNAL_PRIORITY, spec.kind)  # fmt: skip
+        req = Request(f"{name}-{next(self._internal_ids)}", INTERNAL_SOURCE, name,
+                      self.registry.validate(spec, {}), INTERNAL_PRIORITY, spec.kind,
+                      meta={"internal": True})  # fmt: skip
         self._apply(self.executor.submit(req, now), now)
 
     # --- executor and flows ------------------------------------------------------------
@@ -228,12 +272,15 @@ class VehicleCore:
                 if runner is not None:
                     runner.cancel("cancelled")
             elif isinstance(eff, ControllerLost):
-                self._controller_lost(eff.source, eff.reason, now)
+                self._controller_lost(eff.source, eff.reason, now, eff.leased)
 
     def _ack(self, eff: AckOut) -> None:
         req = eff.request
         if req.kind == "setpoint" and eff.status == "queued":
-            self._setpoint_at[req.source] = req.received_at
+            # only the controller's stream is watched: one entry, whatever the sources
+            self._setpoint_at = {req.source: req.received_at}
+        if self._fence_rtl and req.source == INTERNAL_SOURCE and req.name == "hold":
+            self._fence_hold_ended(eff.status)
         ack = Ack(id=req.id, command=req.name, status=eff.status, vehicle=self.vehicle,
                   source=req.source, detail=eff.detail, result=eff.result)  # fmt: skip
         self._out.append(AckPublish(ack, req.encoding))  # type: ignore[arg-type]
@@ -295,11 +342,16 @@ class VehicleCore:
             was_up = self.model.link_up
             self.model.apply(msg, now)
             self._model_version += 1
-            if msg.get_type() == "HEARTBEAT":
+            kind = msg.get_type()
+            if kind == "HEARTBEAT":
                 self.model.check_link(now)
                 if not was_up:
                     log.info("autopilot link up (system %d)", self.model.system_id)
                     self.streams.reset()
+                    if self.fence_params is not None:
+                        self.fence_params.reset()
+            elif kind == "PARAM_VALUE" and self.fence_params is not None:
+                self.fence_params.on_value(msg)
             self._poll_flows(now, msg)
         return self._drain()
 
@@ -331,9 +383,46 @@ class VehicleCore:
             self.flows.clear()
         self._apply(self.executor.tick(now), now)
         self._poll_flows(now)
+        self._check_fence(now)
         self._controller_timers(now)
         self._periodic(now)
         return self._drain()
+
+    # --- the fence -----------------------------------------------------------------------
+
+    def _check_fence(self, now: float) -> None:
+        if self._fence_checked == self._model_version or not self.model.link_up:
+            return
+        self._fence_checked = self._model_version
+        if reason := self.fence.check(self.model):
+            self._fence_breach(reason, now)
+
+    def _fence_breach(self, reason: str, now: float) -> None:
+        """As ArduPilot's fence: whoever flies it loses control; brake and hold; RTL."""
+        holder = self.executor.holder(now)
+        running = self.executor.running.get(INTERNAL_SOURCE)
+        if self.model.custom_mode in (mav.CopterMode.RTL, mav.CopterMode.LAND) or (
+            running is not None and running.name in ("rtl", "land")
+        ):
+            log.warning("fence breach: %s (already returning or landing)", reason)
+            return
+        if holder is not None and holder.priority > INTERNAL_PRIORITY:
+            log.warning("fence breach: %s (left to ground station %s, which flies it)",
+                        reason, holder.source)  # fmt: skip
+            return
+        log.warning("fence breach: %s: brake and hold, then RTL", reason)
+        if holder is not None and holder.source != INTERNAL_SOURCE:
+            self._apply(self.executor.revoke(holder.source, now, f"fence breach: {reason}"), now)
+        self._rtl_why = f"fence breach ({reason})"
+        self._fence_rtl = True
+        self.submit_internal("hold", now)
+
+    def _fence_hold_ended(self, status: str) -> None:
+        """The breach's hold ended: RTL, unless someone took over (it was superseded)."""
+        if status in messages.TERMINAL:
+            self._fence_rtl = False
+            if status != "superseded":
+                self._rtl_at = self._now  # the next tick, after the hold's flow is gone
 
     def _controller_timers(self, now: float) -> None:
         holder = self.executor.holder(now)
@@ -342,6 +431,8 @@ class VehicleCore:
         if holder is not None and on_ground and holder.source not in self.executor.running:
             self.executor.controller = None  # on the ground, disarmed: nobody flies it
             holder = None
+        if on_ground and holder is None:
+            self.executor.commander = ""  # nobody to lose: the next to command motion is
         if (
             holder is not None
             and holder.last_name == "set_velocity"
@@ -369,7 +460,7 @@ class VehicleCore:
                 log.warning("RTL after losing %s skipped: the mode was changed to %s",
                             self._lost_source, self.model.mode)  # fmt: skip
                 return
-            log.warning("controller %s did not return: RTL", self._lost_source)
+            log.warning("%s: RTL", self._rtl_why or f"controller {self._lost_source} lost")
             self.submit_internal("rtl", now)
 
     def _internal_running(self) -> bool:
@@ -377,11 +468,15 @@ class VehicleCore:
             self.executor.queues.get(INTERNAL_SOURCE)
         )
 
-    def _controller_lost(self, source: str, reason: str, now: float) -> None:
+    def _controller_lost(self, source: str, reason: str, now: float, leased: bool = True) -> None:
         if self.model.landed:
+            return
+        if not leased and self.model.custom_mode != mav.CopterMode.GUIDED:
+            log.info("%s; the autopilot flies on in %s", reason, self.model.mode)
             return
         log.warning("%s: hold", reason)
         self._lost_source = source
+        self._rtl_why = f"controller {source} did not return"
         self.submit_internal("hold", now)
         cl = self.config.controller_loss
         if source not in cl.gcs_sources and cl.rtl_after_s > 0:
@@ -405,6 +500,8 @@ class VehicleCore:
                 )))  # fmt: skip
         if self.model.link_up:
             self._out.extend(MavOut(m) for m in self.streams.due(self.model, now))
+            if self.fence_params is not None:
+                self._out.extend(MavOut(m) for m in self.fence_params.due(self.model, now))
         if now >= self._next_fast:
             self._next_fast = _next_slot(self._next_fast, 1.0 / self.config.rates.fast_hz, now)
             if self.model.position_at is not None:
@@ -451,8 +548,8 @@ class VehicleCore:
             mav.MavState._value2member_map_ else str(m.system_status),
             last_text=texts[-1].text if texts else "",
             controller=holder.source if holder else "",
-            rejected=dict(self.rejected) | ({"duplicate": self.executor.duplicates}
-                                            if self.executor.duplicates else {}),
+            rejected=dict(self.rejected + self.executor.refused)
+            | ({"duplicate": self.executor.duplicates} if self.executor.duplicates else {}),
         )  # fmt: skip
 
     def state(self, now: float) -> VehicleState:
@@ -467,6 +564,15 @@ class VehicleCore:
     def _drain(self) -> list[Effect]:
         out, self._out = self._out, []
         return out
+
+
+def _executor_config(config: VehicleConfig) -> ExecutorConfig:
+    lim = config.limits
+    return ExecutorConfig(
+        lease_s=config.lease_s, max_queue=lim.queue_per_source, remember_ids=lim.remember_ids,
+        max_sources=lim.max_sources, max_queued=lim.max_queued,
+        remember_shared_ids=lim.remember_shared_ids, trusted=RESERVED_SOURCES,
+    )  # fmt: skip
 
 
 def _next_slot(due: float, period: float, now: float) -> float:

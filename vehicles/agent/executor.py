@@ -12,9 +12,20 @@ order, one command at a time (``Start`` effect, ``executing`` ack), and the shel
   source of the last accepted motion command holds motion control for ``lease_s``
   (extended while its motion command runs). Meanwhile motion from a source of lower or
   equal priority is ``rejected`` with the holder named; a higher priority takes
-  control and preempts the holder's running motion (``superseded``).
+  control and preempts the holder's running motion (``superseded``). ``rtl`` and
+  ``land`` are never refused for arbitration: a safety action always takes control.
+- The *commander* is the source that last took motion control; it stays so after its
+  lease ends, until another source takes control (or the core releases it on the
+  ground), so its vanishing is a controller loss whenever it happens.
 - ``ttl_s``: a command that would start after its deadline is ``expired``, never run.
-- Ids: a (source, id) seen before is ignored, so a re-sent command never runs twice.
+- Ids: a (source, id) seen before is ignored when it is the same command again (a
+  re-send never runs twice) and ``rejected`` when it is another command under a used id.
+- Limits: a *trusted* source (the vehicle itself, and the authenticated ones the core
+  names) has its own queue of ``max_queue`` and its own table of ``remember_ids`` ids.
+  Every other source shares one allowance: at most ``max_sources`` of them with commands
+  queued or running, ``max_queued`` commands waiting in all, and ``remember_shared_ids``
+  remembered ids in all (least recently seen forgotten first). A source's queue is freed
+  when it empties. A refusal names the limit and is counted in ``refused``.
 - Exactly one terminal ack per accepted command; ``pending()`` never loses one.
 
 Sans-IO: every entry point takes ``now`` and returns effects; nothing reads a clock.
@@ -22,11 +33,13 @@ Sans-IO: every entry point takes ``now`` and returns effects; nothing reads a cl
 
 from __future__ import annotations
 
-from collections import OrderedDict, deque
+from collections import Counter, OrderedDict, deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 Kind = Literal["plain", "motion", "setpoint"]
+SAFETY_ACTIONS = frozenset({"rtl", "land"})  # never refused for arbitration
 Status = Literal["queued", "executing", "done", "rejected", "failed", "expired", "superseded"]
 
 
@@ -74,6 +87,7 @@ class Cancel:
 class ControllerLost:
     source: str
     reason: str
+    leased: bool = True  # it held motion control; False: the commander, after its lease
 
 
 Effect = AckOut | Start | Cancel | ControllerLost
@@ -82,8 +96,12 @@ Effect = AckOut | Start | Cancel | ControllerLost
 @dataclass(frozen=True)
 class ExecutorConfig:
     lease_s: float = 3.0
-    max_queue: int = 64  # per source
-    remember_ids: int = 4096  # per source, for deduplication
+    max_queue: int = 64  # commands waiting, per source
+    remember_ids: int = 4096  # per trusted source, for deduplication
+    max_sources: int = 64  # untrusted sources with commands queued or running, in all
+    max_queued: int = 256  # commands of untrusted sources waiting, in all
+    remember_shared_ids: int = 16384  # (source, id) of untrusted sources, in all
+    trusted: frozenset[str] = frozenset()
 
 
 @dataclass
@@ -100,23 +118,28 @@ class Executor:
         self.queues: dict[str, deque[Request]] = {}
         self.running: dict[str, Request] = {}
         self.controller: Controller | None = None
+        self.commander = ""  # the source that last took motion control (see the module)
         self.duplicates = 0
-        self._seen: dict[str, OrderedDict[str, None]] = {}
+        self.refused: Counter[str] = Counter()  # refusals by the limit they hit
+        self.trusted: set[str] = set(self.config.trusted)
+        # (fingerprint, command name) by id: per trusted source, and one shared table
+        self._seen: dict[str, OrderedDict[str, tuple[Any, str]]] = {}
+        self._seen_shared: OrderedDict[tuple[str, str], tuple[Any, str]] = OrderedDict()
+
+    def trust(self, sources: Iterable[str]) -> None:
+        """``sources`` get a queue and an id table of their own (authenticated ones)."""
+        self.trusted.update(sources)
 
     # --- inputs ------------------------------------------------------------------------
 
     def submit(self, req: Request, now: float) -> list[Effect]:
         """A new command; effects include its ``queued`` (or terminal) ack."""
-        if self._is_duplicate(req):
-            self.duplicates += 1
-            return []
+        if (seen := self._remember(req)) is not None:
+            return seen
         if req.expires_at is not None and req.expires_at <= now:
             return [AckOut(req, "expired", "its ttl had elapsed when it arrived")]
-        queue = self.queues.get(req.source)
-        if queue is None:
-            queue = self.queues[req.source] = deque()
-        if len(queue) >= self.config.max_queue:
-            return [AckOut(req, "rejected", f"queue of {req.source} full ({len(queue)})")]
+        if refusal := self._allowance(req):
+            return [AckOut(req, "rejected", refusal)]
         out: list[Effect] = []
         if req.motion:
             refusal = self._arbitrate(req, now)
@@ -126,7 +149,7 @@ class Executor:
         out.append(AckOut(req, "queued"))
         if req.kind == "setpoint":
             out += self._coalesce(req)
-        queue.append(req)
+        self.queues.setdefault(req.source, deque()).append(req)
         out += self._pump(req.source, now)
         return out
 
@@ -147,9 +170,8 @@ class Executor:
     def tick(self, now: float) -> list[Effect]:
         """Expire queued commands past their TTL; start what can start; lease upkeep."""
         out: list[Effect] = []
-        for source, queue in self.queues.items():
-            if not queue:
-                continue  # nothing to expire or start (the running command ends by finish)
+        # only sources with commands waiting have a queue (bounded by the allowance)
+        for source, queue in list(self.queues.items()):
             for req in [r for r in queue if r.expires_at is not None and r.expires_at <= now]:
                 queue.remove(req)
                 out.append(AckOut(req, "expired", "its ttl elapsed while it was queued"))
@@ -166,14 +188,28 @@ class Executor:
     def source_gone(self, source: str, now: float, reason: str = "") -> list[Effect]:
         """``source`` vanished (its liveliness token is gone, or its stream stopped).
 
-        When it held motion control, its running and queued motion end ``failed`` (no
-        one is left to steer them) and :class:`ControllerLost` tells the core to hold.
+        When it held motion control, or is the commander (its lease over, nobody else in
+        control since), its running and queued motion end ``failed`` (no one is left to
+        steer them) and :class:`ControllerLost` tells the core to hold.
         """
         holder = self.holder(now)
-        if holder is None or holder.source != source:
+        leased = holder is not None and holder.source == source
+        if not leased and (holder is not None or self.commander != source):
             return []
-        self.controller = None
-        reason = reason or f"{source} holding motion control went offline"
+        if leased:
+            reason = reason or f"{source} holding motion control went offline"
+        else:
+            reason = reason or (f"{source}, in control since its last motion command, "
+                                "went offline")  # fmt: skip
+        return [*self.revoke(source, now, reason), ControllerLost(source, reason, leased)]
+
+    def revoke(self, source: str, now: float, reason: str) -> list[Effect]:
+        """``source`` loses motion control: its running and queued motion end ``failed``
+        with ``reason`` (e.g. a fence breach); its plain commands go on."""
+        if self.controller is not None and self.controller.source == source:
+            self.controller = None
+        if self.commander == source:
+            self.commander = ""
         out: list[Effect] = []
         queue = self.queues.get(source, deque())
         for req in [r for r in queue if r.motion]:
@@ -183,8 +219,7 @@ class Executor:
         if running is not None and running.motion:
             del self.running[source]
             out += [Cancel(running), AckOut(running, "failed", reason)]
-        out += self._pump(source, now)
-        return [*out, ControllerLost(source, reason)]
+        return out + self._pump(source, now)
 
     def cancel_all(self, status: Status, detail: str, *, motion_only: bool = False) -> list[Effect]:
         """End every queued and running command (e.g. the autopilot link was lost)."""
@@ -194,6 +229,7 @@ class Executor:
             for req in [r for r in queue if r.motion or not motion_only]:
                 queue.remove(req)
                 out.append(AckOut(req, status, detail))
+            self._prune(source)
         for source, req in list(self.running.items()):
             if req.motion or not motion_only:
                 del self.running[source]
@@ -217,7 +253,20 @@ class Executor:
 
     def known(self, source: str, req_id: str) -> bool:
         """Whether (source, id) was submitted before (and is still remembered)."""
-        return bool(req_id) and req_id in self._seen.get(source, ())
+        return self.remembered(source, req_id) is not None
+
+    def remembered(self, source: str, req_id: str) -> tuple[Any, str] | None:
+        """(fingerprint, command name) of the command submitted as (source, id)."""
+        if not req_id:
+            return None
+        if source in self.trusted:
+            table = self._seen.get(source)
+            return None if table is None else table.get(req_id)
+        return self._seen_shared.get((source, req_id))
+
+    def sources(self) -> int:
+        """Sources with state held for them (commands queued or running)."""
+        return len(self.queues.keys() | self.running.keys())
 
     def holder(self, now: float) -> Controller | None:
         """The source in motion control: within its lease, or running its motion."""
@@ -231,23 +280,74 @@ class Executor:
 
     # --- internals ---------------------------------------------------------------------
 
-    def _is_duplicate(self, req: Request) -> bool:
-        if not req.id or req.meta.get("auto_id"):
-            return False  # the vehicle numbered it: nothing to deduplicate against
-        seen = self._seen.get(req.source)
-        if seen is None:
-            seen = self._seen[req.source] = OrderedDict()
-        if req.id in seen:
-            return True
-        seen[req.id] = None
-        if len(seen) > self.config.remember_ids:
-            seen.popitem(last=False)
-        return False
+    def _remember(self, req: Request) -> list[Effect] | None:
+        """None for a new (source, id), now remembered; ``[]`` for a re-send of the same
+        command (ignored); a rejection for another command under a used id."""
+        if not req.id or req.meta.get("auto_id") or req.meta.get("internal"):
+            return None  # the vehicle numbered it: nothing to deduplicate against
+        mark = (req.meta.get("fingerprint"), req.name)
+        table: OrderedDict[Any, tuple[Any, str]]
+        key: Any = req.id
+        bound = self.config.remember_ids
+        if req.source in self.trusted:
+            table = self._seen.setdefault(req.source, OrderedDict())
+        else:
+            table, key = self._seen_shared, (req.source, req.id)
+            bound = self.config.remember_shared_ids
+        old = table.get(key)
+        if old is None:
+            table[key] = mark
+            if len(table) > bound:
+                table.popitem(last=False)
+            return None
+        table.move_to_end(key)
+        if old[0] is None or mark[0] is None or old[0] == mark[0]:
+            self.duplicates += 1
+            return []
+        self.refused["reused"] += 1
+        reason = (f"id {req.id!r} of {req.source} was already used for another command "
+                  f"({old[1]}): ids are unique per source")  # fmt: skip
+        return [AckOut(req, "rejected", reason)]
+
+    def _allowance(self, req: Request) -> str:
+        """Why ``req`` cannot be queued under its source's limits ("" when it can)."""
+        cfg, source = self.config, req.source
+        queue = self.queues.get(source)
+        if queue is not None and len(queue) >= cfg.max_queue:
+            self.refused["queue"] += 1
+            return f"queue of {source} full ({len(queue)})"
+        if source in self.trusted:
+            return ""
+        busy = queue is not None or source in self.running
+        if not busy and self._untrusted(self.queues.keys() | self.running.keys()) >= (
+            cfg.max_sources
+        ):
+            self.refused["sources"] += 1
+            return (f"too many sources: {cfg.max_sources} unauthenticated sources have "
+                    "commands queued or running (the limit they share)")  # fmt: skip
+        if busy and sum(len(q) for s, q in self.queues.items() if s not in self.trusted) >= (
+            cfg.max_queued
+        ):
+            self.refused["queued"] += 1
+            return (f"the queue unauthenticated sources share is full ({cfg.max_queued} "
+                    "commands waiting)")  # fmt: skip
+        return ""
+
+    def _untrusted(self, sources: Iterable[str]) -> int:
+        return sum(1 for s in sources if s not in self.trusted)
+
+    def _prune(self, source: str) -> None:
+        """Free the queue of a source that has nothing waiting."""
+        queue = self.queues.get(source)
+        if queue is not None and not queue:
+            del self.queues[source]
 
     def _arbitrate(self, req: Request, now: float) -> str:
         holder = self.holder(now)
         if holder is None or holder.source == req.source or req.priority > holder.priority:
             return ""
+        if req.name in SAFETY_ACTIONS:
+            return ""  # as ArduPilot takes RTL or LAND from any ground station, any time
         return (
             f"motion control is held by {holder.source} (priority {holder.priority}, "
             f"{holder.last_name}) for {holder.until - now:.1f} s more; this command's "
@@ -258,6 +358,7 @@ class Executor:
         out: list[Effect] = []
         holder = self.holder(now)
         self.controller = Controller(req.source, req.priority, now + self.config.lease_s, req.name)
+        self.commander = req.source
         if holder is not None and holder.source != req.source:
             loser = self.running.get(holder.source)
             if loser is not None and loser.motion:
@@ -270,7 +371,7 @@ class Executor:
     def _coalesce(self, req: Request) -> list[Effect]:
         out: list[Effect] = []
         detail = f"superseded by newer {req.name} {req.id}"
-        queue = self.queues.setdefault(req.source, deque())
+        queue = self.queues.get(req.source, deque())
         for old in [r for r in queue if r.kind == "setpoint"]:
             queue.remove(old)
             out.append(AckOut(old, "superseded", detail))
@@ -297,4 +398,5 @@ class Executor:
                 out += self._take_control(req, now)
             self.running[source] = req
             out += [AckOut(req, "executing"), Start(req)]
+        self._prune(source)
         return out

@@ -17,7 +17,9 @@ Add a command without touching the agent::
 
 and load the module with ``uav vehicle --plugin mypackage.photo`` (or ``plugins`` in the
 config file, or an entry point in the ``uav.vehicle_commands`` group). ``kind`` tells
-the executor how to arbitrate it: ``plain``, ``motion`` or ``setpoint``.
+the executor how to arbitrate it: ``plain``, ``motion`` or ``setpoint``. ``check``, a
+function of the converted arguments returning "" or the sentence of a refusal, judges
+what a schema cannot (a mode name the autopilot knows) before the command is queued.
 """
 
 from __future__ import annotations
@@ -33,12 +35,14 @@ import msgspec
 
 from fabric.arguments import Args, NoArgs
 from fabric.keys import validate_name
+from fabric.messages import printable
 from vehicles.agent.executor import Kind
 from vehicles.agent.flow import Context, Flow
 
 log = logging.getLogger(__name__)
 
 Handler = Callable[[Context, Any], Flow]
+Check = Callable[[Any], str]  # converted arguments -> "" or why they are refused
 H = TypeVar("H", bound=Handler)
 
 
@@ -54,6 +58,7 @@ class CommandSpec:
     kind: Kind = "plain"
     needs_link: bool = True  # refused while the autopilot link is down
     doc: str = ""
+    check: Check | None = None  # judged on admission, before the command may take control
 
 
 class Registry:
@@ -62,14 +67,15 @@ class Registry:
 
     def command(
         self, name: str, args_type: type[Args] = NoArgs, *, kind: Kind = "plain",
-        needs_link: bool = True,
+        needs_link: bool = True, check: Check | None = None,
     ) -> Callable[[H], H]:  # fmt: skip
         """Decorator registering a handler generator under ``name`` (snake_case)."""
         validate_name(name, "command name")
 
         def register(handler: H) -> H:
             doc = (handler.__doc__ or "").strip().split("\n")[0]
-            self._specs[name] = CommandSpec(name, args_type, handler, kind, needs_link, doc)
+            self._specs[name] = CommandSpec(name, args_type, handler, kind, needs_link, doc,
+                                            check)  # fmt: skip
             return handler
 
         return register
@@ -83,12 +89,15 @@ class Registry:
     def validate(self, spec: CommandSpec, args: dict[str, Any]) -> Args:
         """``args`` converted to the command's schema, or :class:`ArgumentError`."""
         try:
-            return msgspec.convert(args, spec.args_type, str_keys=True)
+            converted = msgspec.convert(args, spec.args_type, str_keys=True)
         except msgspec.ValidationError as exc:
-            text = str(exc).replace("`$", "`$.args")
+            text = printable(str(exc).replace("`$", "`$.args"))
             if "- at" not in text:
                 text += " - at `$.args`"
             raise ArgumentError(f"{spec.name}: {text}") from None
+        if spec.check is not None and (reason := spec.check(converted)):
+            raise ArgumentError(f"{spec.name}: {reason}")
+        return converted
 
 
 REGISTRY = Registry()

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from fabric import arguments as a
+from fabric.messages import printable
 from vehicles import mavlink as mav
 from vehicles.agent.flow import Cmd, CmdResult, CommandFailed, Context, Flow, Send, Sleep, Until
 from vehicles.agent.model import AutopilotModel
@@ -201,7 +202,15 @@ def rtl(ctx: Context, _args: a.NoArgs) -> Flow:
     return result
 
 
-@command("set_mode", a.SetModeArgs, kind="motion")
+def known_mode(args: a.SetModeArgs) -> str:
+    """Refused on admission, before it takes motion control from anyone."""
+    if args.mode.upper() in mav.CopterMode.__members__:
+        return ""
+    known = ", ".join(m.name for m in mav.CopterMode)
+    return f"unknown mode {printable(args.mode)!r}; ArduCopter modes: {known} - at `$.args.mode`"
+
+
+@command("set_mode", a.SetModeArgs, kind="motion", check=known_mode)
 def set_mode(ctx: Context, args: a.SetModeArgs) -> Flow:
     """Change the flight mode; done when the heartbeat shows it."""
     yield from ensure_mode(ctx, mode_number(args.mode))
