@@ -84,16 +84,19 @@ class VehicleEndpoint:
         query.reply(keys.state(self.vehicle), messages.encode(self._state()))
 
     def publish_ack(self, ack: Ack, encoding: Encoding = "msgpack") -> None:
-        pub = self._ack_publishers.get(ack.source)
+        pub: zenoh.Publisher | _KeyPut | None = self._ack_publishers.get(ack.source)
         if pub is None:
             pub = self._ack_publisher(ack.source)
         pub.put(messages.encode(ack, encoding))
 
-    def _ack_publisher(self, source: str) -> zenoh.Publisher:
-        """A declared publisher per source (cheaper per put than a key string)."""
+    def _ack_publisher(self, source: str) -> zenoh.Publisher | _KeyPut:
+        """A declared publisher per source (cheaper per put than a key string), for the
+        first ``MAX_ACK_PUBLISHERS`` sources; any further one is answered with plain puts:
+        declaring a publisher (and undeclaring an older one) costs ~0.5 ms, so a flood of
+        invented source names would otherwise hold up everything else the loop publishes."""
         key = keys.ack(self.vehicle, source if keys.is_name(source) else "anonymous")
         if len(self._ack_publishers) >= MAX_ACK_PUBLISHERS:
-            self._ack_publishers.pop(next(iter(self._ack_publishers))).undeclare()
+            return _KeyPut(self.session, key)
         # acks must not be dropped under load (zenoh's default for puts is DROP)
         pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
         self._ack_publishers[source] = pub
@@ -123,6 +126,17 @@ class VehicleEndpoint:
         self._publishers.clear()
         self._ack_publishers.clear()
         self._entities.clear()
+
+
+class _KeyPut:
+    """A put on a key without a declared publisher (``put`` like a publisher's)."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.session = session
+        self.key = key
+
+    def put(self, payload: bytes) -> None:
+        self.session.put(self.key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def key_name_is_canonical(name: str) -> bool:

@@ -56,6 +56,11 @@ class Limits(Struct, forbid_unknown_fields=True, frozen=True):
     max_sources: Annotated[int, Meta(ge=1, le=65_536)] = 64  # unauthenticated, busy at once
     max_queued: Annotated[int, Meta(ge=1, le=1_000_000)] = 256  # theirs, waiting, in all
     remember_shared_ids: Annotated[int, Meta(ge=1, le=1_000_000)] = 16_384  # theirs, in all
+    new_sources_per_s: Annotated[float, Meta(gt=0)] = 20.0  # names not seen lately, admitted
+    new_sources_burst: Annotated[int, Meta(ge=1, le=1_000_000)] = 100
+    # refusals answered per second (bursts of twice that) to sources not seen lately; the
+    # rest are counted as `unanswered`: a flood of invented names gets no storm of acks
+    unfamiliar_answers_per_s: Annotated[float, Meta(gt=0)] = 50.0
 
 
 class Access(Struct, forbid_unknown_fields=True, frozen=True):

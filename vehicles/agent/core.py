@@ -41,6 +41,7 @@ from vehicles.agent.executor import (
     Executor,
     ExecutorConfig,
     Request,
+    TokenBucket,
 )
 from vehicles.agent.executor import Start as StartFlow
 from vehicles.agent.fence import Fence, FenceParams
@@ -103,6 +104,9 @@ class VehicleCore:
         self._fence_checked = -1  # the model version the fence last saw
         self._fence_rtl = False  # a breach's hold is running: RTL once it is done
         self._internal_ids = itertools.count(1)
+        rate = config.limits.unfamiliar_answers_per_s
+        self._answers = TokenBucket(rate, 2 * rate)  # refusals to sources not seen lately
+        self._unanswered_logged = 0
         self.rejected: Counter[str] = Counter()
         self.flows: dict[tuple[str, str], FlowRunner] = {}
         self._now = now
@@ -142,6 +146,8 @@ class VehicleCore:
             self.executor.duplicates += 1
             return
         self.rejected[counter] += 1
+        if not self._may_answer(source):
+            return
         cmd_id = cmd_id or f"auto-{next(self._auto_ids)}"  # as an accepted one would get
         if source in self.reserved:
             # answered where the claim points (the vehicle's own ack key), never under an id
@@ -220,6 +226,24 @@ class VehicleCore:
             reason = f"{reason} ({who.note})"
         self._reject(reason, counter, (who.source, who.id, who.encoding), key_name)
 
+    def _may_answer(self, source: str) -> bool:
+        """Refusals to sources not seen lately are answered within a budget per second
+        (a flood under invented names must not become a flood of acks, one key each)."""
+        if self.executor.familiar(source) or self._answers.take(self._now):
+            return True
+        self.rejected["unanswered"] += 1
+        if self.rejected["unanswered"] >= 2 * self._unanswered_logged:
+            self._unanswered_logged = self.rejected["unanswered"]
+            log.warning("%d refusals to sources not seen lately left unanswered (at most "
+                        "%g answered per second)", self._unanswered_logged,
+                        self._answers.rate)  # fmt: skip
+        return False
+
+    def answers_first(self, source: str) -> bool:
+        """Whether acks to ``source`` go before a backlog of others' (the controlling
+        source, and trusted ones: a flood of others must not delay them)."""
+        return source == self.executor.commander or source in self.executor.trusted
+
     def _reserved(self, source: str) -> str:
         """Why ``source`` may not be claimed by a network command ("" when it may)."""
         if source in self.reserved:
@@ -276,6 +300,8 @@ class VehicleCore:
 
     def _ack(self, eff: AckOut) -> None:
         req = eff.request
+        if eff.status == "rejected" and not self._may_answer(req.source):
+            return
         if req.kind == "setpoint" and eff.status == "queued":
             # only the controller's stream is watched: one entry, whatever the sources
             self._setpoint_at = {req.source: req.received_at}
@@ -571,7 +597,8 @@ def _executor_config(config: VehicleConfig) -> ExecutorConfig:
     return ExecutorConfig(
         lease_s=config.lease_s, max_queue=lim.queue_per_source, remember_ids=lim.remember_ids,
         max_sources=lim.max_sources, max_queued=lim.max_queued,
-        remember_shared_ids=lim.remember_shared_ids, trusted=RESERVED_SOURCES,
+        remember_shared_ids=lim.remember_shared_ids, new_sources_per_s=lim.new_sources_per_s,
+        new_sources_burst=lim.new_sources_burst, trusted=RESERVED_SOURCES,
     )  # fmt: skip
 
 

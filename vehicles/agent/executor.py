@@ -23,9 +23,12 @@ order, one command at a time (``Start`` effect, ``executing`` ack), and the shel
 - Limits: a *trusted* source (the vehicle itself, and the authenticated ones the core
   names) has its own queue of ``max_queue`` and its own table of ``remember_ids`` ids.
   Every other source shares one allowance: at most ``max_sources`` of them with commands
-  queued or running, ``max_queued`` commands waiting in all, and ``remember_shared_ids``
-  remembered ids in all (least recently seen forgotten first). A source's queue is freed
-  when it empties. A refusal names the limit and is counted in ``refused``.
+  queued or running, ``max_queued`` commands waiting in all, ``remember_shared_ids``
+  remembered ids in all (least recently seen forgotten first), and ``new_sources_per_s``
+  source names not seen lately admitted per second (a token bucket of
+  ``new_sources_burst``): a flood under invented names is refused at the cost of a
+  decode and one ack, not run. A source's queue is freed when it empties. A refusal
+  names the limit and is counted in ``refused``.
 - Exactly one terminal ack per accepted command; ``pending()`` never loses one.
 
 Sans-IO: every entry point takes ``now`` and returns effects; nothing reads a clock.
@@ -101,7 +104,31 @@ class ExecutorConfig:
     max_sources: int = 64  # untrusted sources with commands queued or running, in all
     max_queued: int = 256  # commands of untrusted sources waiting, in all
     remember_shared_ids: int = 16384  # (source, id) of untrusted sources, in all
+    new_sources_per_s: float = 20.0  # untrusted source names not seen lately, admitted
+    new_sources_burst: int = 100
+    recent_sources: int = 1024  # untrusted source names remembered as seen lately
     trusted: frozenset[str] = frozenset()
+
+
+@dataclass
+class TokenBucket:
+    """``rate`` events per second, in bursts of ``burst`` (``take`` refills by ``now``)."""
+
+    rate: float
+    burst: float
+    tokens: float = -1.0  # -1: full
+    at: float | None = None
+
+    def take(self, now: float) -> bool:
+        if self.tokens < 0:
+            self.tokens = self.burst
+        if self.at is not None:
+            self.tokens = min(self.burst, self.tokens + max(0.0, now - self.at) * self.rate)
+        self.at = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
 
 
 @dataclass
@@ -125,6 +152,9 @@ class Executor:
         # (fingerprint, command name) by id: per trusted source, and one shared table
         self._seen: dict[str, OrderedDict[str, tuple[Any, str]]] = {}
         self._seen_shared: OrderedDict[tuple[str, str], tuple[Any, str]] = OrderedDict()
+        self._recent: OrderedDict[str, None] = OrderedDict()  # untrusted, seen lately
+        cfg = self.config
+        self._new_sources = TokenBucket(cfg.new_sources_per_s, cfg.new_sources_burst)
 
     def trust(self, sources: Iterable[str]) -> None:
         """``sources`` get a queue and an id table of their own (authenticated ones)."""
@@ -138,7 +168,7 @@ class Executor:
             return seen
         if req.expires_at is not None and req.expires_at <= now:
             return [AckOut(req, "expired", "its ttl had elapsed when it arrived")]
-        if refusal := self._allowance(req):
+        if refusal := self._allowance(req, now):
             return [AckOut(req, "rejected", refusal)]
         out: list[Effect] = []
         if req.motion:
@@ -264,6 +294,11 @@ class Executor:
             return None if table is None else table.get(req_id)
         return self._seen_shared.get((source, req_id))
 
+    def familiar(self, source: str) -> bool:
+        """Trusted, in control, busy or seen lately: not one of a flood of new names."""
+        return (source in self.trusted or source == self.commander or source in self.queues
+                or source in self.running or source in self._recent)  # fmt: skip
+
     def sources(self) -> int:
         """Sources with state held for them (commands queued or running)."""
         return len(self.queues.keys() | self.running.keys())
@@ -309,7 +344,7 @@ class Executor:
                   f"({old[1]}): ids are unique per source")  # fmt: skip
         return [AckOut(req, "rejected", reason)]
 
-    def _allowance(self, req: Request) -> str:
+    def _allowance(self, req: Request, now: float) -> str:
         """Why ``req`` cannot be queued under its source's limits ("" when it can)."""
         cfg, source = self.config, req.source
         queue = self.queues.get(source)
@@ -319,6 +354,11 @@ class Executor:
         if source in self.trusted:
             return ""
         busy = queue is not None or source in self.running
+        if not busy and source != self.commander and not self._seen_lately(source, now):
+            self.refused["new_sources"] += 1
+            return (f"too many new sources: unauthenticated source names not seen lately are "
+                    f"admitted at {cfg.new_sources_per_s:g} per second (in bursts of "
+                    f"{cfg.new_sources_burst})")  # fmt: skip
         if not busy and self._untrusted(self.queues.keys() | self.running.keys()) >= (
             cfg.max_sources
         ):
@@ -332,6 +372,19 @@ class Executor:
             return (f"the queue unauthenticated sources share is full ({cfg.max_queued} "
                     "commands waiting)")  # fmt: skip
         return ""
+
+    def _seen_lately(self, source: str, now: float) -> bool:
+        """Whether ``source`` was seen lately, or may be now (a token of the bucket)."""
+        recent = self._recent
+        if source in recent:
+            recent.move_to_end(source)
+            return True
+        if not self._new_sources.take(now):
+            return False
+        recent[source] = None
+        if len(recent) > self.config.recent_sources:
+            recent.popitem(last=False)
+        return True
 
     def _untrusted(self, sources: Iterable[str]) -> int:
         return sum(1 for s in sources if s not in self.trusted)

@@ -11,6 +11,14 @@ because a put may block and zenoh's threads must not. The loop also reads the au
 link, runs the core's timers, flushes what the link did not take at once, and reconnects
 the link with exponential backoff (0.5 s doubling to 5 s), telling the core when it dropped.
 
+Under a flood (thousands of commands from invented sources) the outbox grows faster than
+it empties; the loop then publishes at most ``PUBLISH_BATCH`` of it per turn, between
+its reads of the link and its timers (so neither the link-loss detection nor the
+heartbeat waits for the backlog), and telemetry made meanwhile skips the backlog, with
+the acks of the controlling source and of trusted ones: the position and the controller's
+answers stay on time while the other acks catch up. The flight log is a
+:class:`~vehicles.agent.flightlog.FlightLog` (rotated under ``log_max_bytes``).
+
 ``trace`` (``uav vehicle --trace-executed``, for ``uav bench``) adds instrumentation: an
 ``executed`` record (id, source, unix time the handler's first MAVLink message was on the
 link) on ``uav/<id>/data/vehicle/executed``, an echo of bench pings (their receive time,
@@ -43,9 +51,10 @@ from fabric.endpoint import VehicleEndpoint, delivery
 from fabric.messages import AgentStatus, LogRecord, VehicleState
 from vehicles import mavlink as mav
 from vehicles.agent import registry
-from vehicles.agent.commands import library
+from vehicles.agent.commands import library, queries
 from vehicles.agent.config import VehicleConfig
 from vehicles.agent.core import AckPublish, Effect, Executed, MavOut, TelemetryOut, VehicleCore
+from vehicles.agent.flightlog import FlightLog
 from vehicles.agent.flow import Emit
 from vehicles.agent.link import (
     LinkClosedError,
@@ -57,6 +66,8 @@ from vehicles.agent.link import (
 
 log = logging.getLogger(__name__)
 BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 5.0)
+PUBLISH_BATCH = 256  # outbox entries published per turn of the loop at most
+BACKLOG = 64  # outbox entries beyond which telemetry skips the queue
 CONTROL_TOPIC = "control"  # uav/<id>/data/vehicle/control: stop_agents notices
 
 
@@ -78,9 +89,11 @@ class VehicleAgent:
         self.lock = threading.Lock()  # the core, the link and the codec's sequence number
         # what the core's calls left to publish, in their order (deque: thread-safe ends)
         self.outbox: deque[Callable[[], None]] = deque()
+        self.telemetry: deque[Callable[[], None]] = deque()  # past a backlog of the outbox
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
+        self._wake_pending = False  # a wake-up byte was sent and not yet read
         self.stop = threading.Event()
         self.link: Transport | None = None
         self._link_error = ""  # a write failed (on any thread): the loop drops the link
@@ -88,6 +101,7 @@ class VehicleAgent:
         self._retry_at = 0.0
         self._backoff = 0
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
+        self.flight_log = FlightLog(self.log_path, config.log_max_bytes, config.log_keep)
         self.endpoint = VehicleEndpoint(
             session, config.id, self._on_command, self._state, sequence=trace, direct=True
         )
@@ -99,14 +113,19 @@ class VehicleAgent:
     # --- zenoh threads: the core under the lock, and return -----------------------------
 
     def _wake(self) -> None:
+        if self._wake_pending:
+            return  # the loop will see the outbox before it sleeps again (one syscall saved)
+        self._wake_pending = True
         with contextlib.suppress(BlockingIOError):  # already awake
             self._wake_w.send(b"\0")
 
     def _on_command(self, name: str, payload: bytes, _received: float) -> None:
         wall = time.time()
         with self.lock:
-            self._dispatch(self.core.handle_command(name, payload, time.monotonic(), wall), wall)
-        self._wake()
+            effects = self.core.handle_command(name, payload, time.monotonic(), wall)
+            self._dispatch(effects, wall)
+        if effects:  # nothing to publish (a refusal left unanswered): let the loop sleep
+            self._wake()
 
     def _on_ping(self, sample: zenoh.Sample) -> None:
         """Bench floor (with ``trace``): the bare put -> subscriber callback time, echoed
@@ -141,12 +160,17 @@ class VehicleAgent:
                 self._write(eff.msg)
         written = time.time()
         out = self.outbox
+        lane = self.telemetry if len(out) > BACKLOG else out  # on time, whatever waits
         for eff in effects:
             if isinstance(eff, AckPublish):
-                out.append(partial(self._publish_ack, eff))
+                first = lane is not out and self.core.answers_first(eff.ack.source)
+                (lane if first else out).append(partial(self._publish_ack, eff))
             elif isinstance(eff, TelemetryOut):
-                out.append(partial(self.endpoint.publish_telemetry, eff.topic, eff.sample))
+                lane.append(partial(self.endpoint.publish_telemetry, eff.topic, eff.sample))
             elif isinstance(eff, Emit):
+                if eff.kind == "log":  # the log command refuses past a backlog (memory)
+                    shared = self.core.shared
+                    shared[queries.LOG_BACKLOG] = shared.get(queries.LOG_BACKLOG, 0) + 1
                 out.append(partial(self._emit, eff))
             elif isinstance(eff, Executed) and self.trace:
                 out.append(partial(self._trace, eff, written, received))
@@ -177,6 +201,8 @@ class VehicleAgent:
             deadline = self.core.next_deadline()
         now = time.monotonic()
         timeout = max(0.0, min(deadline, self._retry_at or now + 1) - now)
+        if self.outbox or self.telemetry:
+            timeout = 0.0  # a backlog: go on publishing after a look at the link
         link = self.link
         fds: list[Any] = [self._wake_r] + ([link] if link else [])
         pending = [link] if link is not None and link.pending else []
@@ -200,10 +226,17 @@ class VehicleAgent:
         # and wake-ups left over only make the next select return at once)
         with contextlib.suppress(BlockingIOError):
             self._wake_r.recv(65536)
+        # after the read: a wake-up skipped since is covered by the publish that follows
+        self._wake_pending = False
 
     def _publish(self) -> None:
+        lane = self.telemetry
+        while lane:
+            lane.popleft()()
         out = self.outbox
-        while out:
+        for _ in range(PUBLISH_BATCH):
+            if not out:
+                return
             out.popleft()()
 
     def _ensure_link(self) -> None:
@@ -274,9 +307,12 @@ class VehicleAgent:
     def _emit(self, eff: Emit) -> None:
         if eff.kind == "log" and isinstance(eff.value, LogRecord):
             eff.value.at = time.time()
-            self.log_path.parent.mkdir(parents=True, exist_ok=True)
-            with self.log_path.open("ab") as f:
-                f.write(msgspec.json.encode(eff.value) + b"\n")
+            try:
+                self.flight_log.write(eff.value)
+            except OSError as exc:  # a full disk must not stop the vehicle agent
+                log.warning("flight log %s not written: %s", self.log_path, exc)
+            with self.lock:
+                self.core.shared[queries.LOG_BACKLOG] -= 1
         elif eff.kind == "stop_agents":
             notice = AgentStatus(agent="vehicle", vehicle=self.config.id, state="stop_agents",
                                  detail=str(eff.value), at=time.time())  # fmt: skip

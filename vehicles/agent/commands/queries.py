@@ -29,9 +29,16 @@ def get_state(ctx: Context, _args: a.NoArgs) -> Flow:
     yield
 
 
+LOG_BACKLOG = "log_backlog"  # ctx.extra: records handed to the shell, not yet written
+MAX_LOG_BACKLOG = 64  # records waiting to be written at most (each up to ~64 KiB)
+
+
 @command("log", a.LogArgs, needs_link=False)
 def log_record(ctx: Context, args: a.LogArgs) -> Flow:
     """Append a record to the vehicle's flight log (JSON lines, with the position)."""
+    waiting = ctx.extra.get(LOG_BACKLOG, 0)
+    if waiting >= MAX_LOG_BACKLOG:  # a flood of large records must not fill the memory
+        raise CommandFailed(f"the flight log is behind: {waiting} records wait to be written")
     record = LogRecord(
         source=ctx.source, record={**args.record, "position": position_result(ctx.model)}
     )
