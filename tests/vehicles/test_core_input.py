@@ -221,6 +221,23 @@ def test_whatever_ids_claim_the_vehicles_source_its_own_hold_still_runs(ids: lis
     assert pair.wait_terminal(hold.id, 15.0).status == "done"
 
 
+def test_a_flood_of_invented_sources_is_refused_and_mostly_left_unanswered() -> None:
+    pair = ready()
+    for i in range(2000):
+        pair.raw("get_position", encode(id="x", source=f"s{i}"))
+    answered = [a for a in pair.acks if a.source.startswith("s")]
+    runs = [a for a in answered if a.status == "done"]
+    assert len(runs) == 100  # the burst of new names admitted
+    refusals = [a for a in answered if a.status == "rejected"]
+    assert len(refusals) == 100  # the burst of refusals answered
+    assert "too many new sources" in refusals[0].detail
+    assert pair.core.status().rejected == {"new_sources": 1900, "unanswered": 1800}
+    assert pair.core.executor.sources() == 0  # nothing held for them
+    assert pair.command("get_position", source="s0").status == "done"  # seen lately
+    bad = pair.command("takeoff", {"alt_m": 9999}, source="s1")
+    assert bad.status == "rejected"  # a known one is always answered
+
+
 def test_the_counters_reach_the_status_telemetry() -> None:
     pair = ready()
     pair.raw("barrel_roll", encode(id="1", source="agent"))

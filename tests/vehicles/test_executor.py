@@ -354,6 +354,33 @@ def test_a_flood_of_sources_leaves_no_state_behind() -> None:
     assert ex._seen == {}
 
 
+def test_new_unauthenticated_source_names_are_admitted_at_a_bounded_rate() -> None:
+    ex = Executor(ExecutorConfig(new_sources_per_s=10.0, new_sources_burst=3))
+    outs = [ex.submit(req("1", f"s{i}"), 0.0) for i in range(5)]
+    assert [acks(o)[-1][1] for o in outs] == ["executing"] * 3 + ["rejected"] * 2
+    assert detail(outs[3], "1", "rejected") == (
+        "too many new sources: unauthenticated source names not seen lately are admitted at "
+        "10 per second (in bursts of 3)"
+    )
+    assert ex.refused == {"new_sources": 2}
+    assert acks(ex.submit(req("2", "s0"), 0.05)) == [("2", "queued")]  # seen lately: busy
+    assert acks(ex.submit(req("1", "s9"), 0.05))[-1][1] == "rejected"  # no token yet
+    assert acks(ex.submit(req("1", "s8"), 0.15))[-1][1] == "executing"  # refilled
+    ex.trust(["t"])
+    assert acks(ex.submit(req("1", "t"), 0.15))[-1][1] == "executing"  # trusted: exempt
+    assert ex.familiar("s8")
+    assert ex.familiar("t")
+    assert not ex.familiar("s9")
+
+
+def test_a_source_seen_lately_is_not_new_when_it_comes_back() -> None:
+    ex = Executor(ExecutorConfig(new_sources_per_s=0.001, new_sources_burst=1))
+    ex.submit(req("1", "a"), 0.0)
+    ex.finish("a", "1", True, "", None, 0.0)
+    assert acks(ex.submit(req("1", "b"), 1.0))[-1][1] == "rejected"
+    assert acks(ex.submit(req("2", "a"), 2.0))[-1][1] == "executing"  # a was seen lately
+
+
 def test_rtl_and_land_are_never_refused_for_arbitration() -> None:
     ex = Executor()
     ex.submit(req("m", "op", "motion", priority=200), 0.0)

@@ -1,9 +1,9 @@
 """The vehicle's flight log: JSON lines under a size cap, rotated like a system log.
 
 Every record is one JSON object on one line: msgspec escapes control characters, and
-the two characters some readers take for line ends inside a JSON string (U+2028, U+2029,
-e.g. Python's ``str.splitlines``) are escaped here, so a field name or value sent by an
-agent cannot start a line of its own. When a record would take the file past
+the three characters some readers take for line ends inside a JSON string (U+0085,
+U+2028, U+2029, e.g. Python's ``str.splitlines``) are escaped here, so a field name or
+value sent by an agent cannot start a line of its own. When a record would take the file past
 ``max_bytes`` it is rotated (``flight-1.log`` -> ``flight-1.log.1`` -> ... up to
 ``keep`` old files, the oldest dropped), so the log never holds more than about
 ``(keep + 1) * max_bytes`` on disk, whatever the agents send.
@@ -20,7 +20,9 @@ from fabric.messages import LogRecord
 
 log = logging.getLogger(__name__)
 
-_LINE_ENDS = ((b"\xe2\x80\xa8", b"\\u2028"), (b"\xe2\x80\xa9", b"\\u2029"))
+# what str.splitlines breaks at beyond JSON's escaped control characters: NEL, LS, PS
+_LINE_ENDS = ((b"\xc2\x85", b"\\u0085"), (b"\xe2\x80\xa8", b"\\u2028"),
+              (b"\xe2\x80\xa9", b"\\u2029"))  # fmt: skip
 
 
 def line_of(record: LogRecord) -> bytes:
