@@ -49,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
 
     points = circle_points(0.0, 0.0, args.radius, args.points)
     with session.open_session(session.profile_from_args(args)) as zs:
-        rt = AgentRuntime(zs, "circle", args.vehicle, name=args.name, stop_when_landed=False)
+        rt = AgentRuntime(
+            zs, "circle", args.vehicle, name=args.name, stop_when_landed=False, args=args
+        )
         try:
             return _fly(rt, args, points)
         finally:

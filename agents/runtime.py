@@ -10,6 +10,7 @@ Callbacks run on zenoh threads; they only record and set events.
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import logging
 import threading
@@ -21,6 +22,7 @@ import msgspec
 import zenoh
 
 from fabric import keys, messages
+from fabric import session as fabric_session
 from fabric.client import Client
 from fabric.discovery import Directory, declare_agent
 from fabric.errors import DecodeError
@@ -84,7 +86,10 @@ class AgentRuntime:
         name: str | None = None,
         priority: int = 10,
         stop_when_landed: bool = True,
+        args: argparse.Namespace | None = None,
     ) -> None:
+        """``args``: the command line, for the signing key it names (``--sign-key``, or
+        ``sign.key`` in ``--credentials``): with one, every command is signed."""
         self.session = session
         self.kind = keys.validate_id(kind, "agent kind")
         self.vehicle = keys.validate_id(vehicle)
@@ -94,7 +99,8 @@ class AgentRuntime:
         self.view = VehicleView()
         self.mission_started = False
         self.stop_when_landed = stop_when_landed
-        self.client = Client(session, self.name, priority=priority)
+        signer = fabric_session.signer_from_args(args, self.name) if args is not None else None
+        self.client = Client(session, self.name, priority=priority, signer=signer)
         self._lock = threading.Lock()
         self._token = declare_agent(session, self.name)
         self._vehicle_events: list[bool] = []

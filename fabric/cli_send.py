@@ -30,7 +30,11 @@ def add_parser(sub: Any) -> None:
     parser.add_argument("--no-wait", action="store_true", help="publish and exit")
     parser.add_argument("--timeout", type=float, default=30.0, help="ack timeout, s")
     parser.add_argument("--json", action="store_true", help="print acks as JSON lines")
-    parser.add_argument("--source", default="operator", help="source name (default operator)")
+    parser.add_argument(
+        "--source",
+        help="source name (default: operator when signing with a key, else cli; the name "
+        "operator is kept for a signed ground station)",
+    )
     parser.add_argument("--priority", type=int, default=100, help="motion priority (0-255)")
     parser.add_argument("--ttl", type=float, default=None, help="expire if not run within, s")
     session.add_arguments(parser)
@@ -84,7 +88,9 @@ def run(args: argparse.Namespace) -> int:
     keys.validate_name(name, "command name")
     cmd_args = parse_args_list(args.args)
     with session.open_session(session.profile_from_args(args)) as zs:
-        client = Client(zs, args.source, priority=args.priority)
+        source = args.source or ("operator" if session.sign_key_path(args) else "cli")
+        client = Client(zs, source, priority=args.priority,
+                        signer=session.signer_from_args(args, source))  # fmt: skip
         if args.vehicle == keys.ALL:
             fleet = client.send_fleet(name, cmd_args, ttl_s=args.ttl)
             if not fleet.handles:

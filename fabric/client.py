@@ -9,6 +9,10 @@
 One subscription on ``uav/*/ack/<source>`` serves every command the client sends, so a
 handle never misses its ack (the subscription is declared before the first put, on the
 same transport). Callbacks run on zenoh's threads and must return quickly.
+
+With a ``signer`` (``fabric.signing``), every command carries the source's signature and
+only acks signed with the source's secret count: any other ack on the source's key is
+ignored and counted in ``forged_acks``.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from typing import Any
 import msgspec
 import zenoh
 
-from fabric import discovery, keys, messages
+from fabric import discovery, keys, messages, signing
 from fabric.errors import DecodeError, FabricError, InvalidKeyError
 from fabric.messages import Ack, Command, Encoding, Telemetry, VehicleState
 
@@ -133,9 +137,14 @@ class Client:
         *,
         priority: int = 0,
         encoding: Encoding = "msgpack",
+        signer: signing.Signer | None = None,
     ) -> None:
         self.session = session
         self.source = keys.validate_name(source, "source")
+        if signer is not None and signer.source != self.source:
+            raise FabricError(f"a signer for {signer.source!r} cannot sign as {self.source!r}")
+        self.signer = signer
+        self.forged_acks = 0
         self.priority = priority
         self.encoding = encoding
         self._prefix = secrets.token_hex(4)
@@ -183,7 +192,12 @@ class Client:
         handle = CommandHandle(vehicle, name, command)
         with self._lock:
             self._pending[(vehicle, command.id)] = handle
-        publisher.put(messages.encode(command, self.encoding))
+        payload = messages.encode(command, self.encoding)
+        if self.signer is None:
+            publisher.put(payload)
+        else:
+            key = str(publisher.key_expr)
+            publisher.put(payload, attachment=self.signer.sign(key, payload, time.time()))
         return handle
 
     def _publisher(self, vehicle: str, name: str) -> zenoh.Publisher:
@@ -217,14 +231,19 @@ class Client:
             for vehicle, handle in handles.items():
                 self._pending[(vehicle, command.id)] = handle
         key = keys.cmd(keys.ALL, messages.canonical_command(name))
-        self.session.put(key, messages.encode(command, self.encoding), congestion_control=BLOCK)
+        payload = messages.encode(command, self.encoding)
+        signature = self.signer.sign(key, payload, time.time()) if self.signer else None
+        self.session.put(key, payload, congestion_control=BLOCK, attachment=signature)
         return FleetHandle(handles)
 
     def _on_ack(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        if self.signer is not None and not self._genuine(key, payload, sample.attachment):
+            return
         try:
             vehicle = self._ack_vehicles.get(key) or self._ack_vehicle(key)
-            ack = messages.decode(sample.payload.to_bytes(), Ack)
+            ack = messages.decode(payload, Ack)
         except (DecodeError, InvalidKeyError) as exc:
             log.warning("dropping ack on %s: %s", sample.key_expr, exc)
             return
@@ -236,6 +255,24 @@ class Client:
                 handle = self._pending.get((vehicle, ack.id))
         if handle is not None:
             handle._deliver(ack)
+
+    def _genuine(self, key: str, payload: bytes, attachment: zenoh.ZBytes | None) -> bool:
+        assert self.signer is not None
+        data = attachment.to_bytes() if attachment is not None else None
+        if self.signer.ack_is_genuine(key, payload, data):
+            return True
+        self.forged_acks += 1
+        if self.forged_acks <= 10 or self.forged_acks % 1000 == 0:
+            # what it claims, for the one who reads the log: a vehicle that can't check a
+            # command (an untrusted source, a bad signature) can't sign its refusal either
+            try:
+                said = messages.decode(payload, Ack)
+                claim = f"{said.id} {said.status}: {said.detail}"
+            except DecodeError:
+                claim = "undecodable"
+            log.warning("ignoring an ack on %s not signed for %s (%d so far), it says %s",
+                        key, self.source, self.forged_acks, claim)  # fmt: skip
+        return False
 
     def _ack_vehicle(self, key: str) -> str:
         """The vehicle of an ack key, parsed once per key (a vehicle answers on one)."""

@@ -6,6 +6,8 @@ A node's credentials directory is what ``uav certs issue NAME`` writes::
     cert.pem    this node's certificate, CN = NAME
     key.pem     its private key (mode 600)
     login       optional, "NAME:PASSWORD" (mode 600) for zenoh's user/password auth
+    sign.key    a source's command-signing secret (mode 600; see ``fabric.signing``)
+    authority.toml  a vehicle's trusted sources and their secrets (mode 600)
     passwords   router only: the user/password dictionary, one "user:password" a line
 
 ``--credentials DIR`` (or env ``UAV_CREDENTIALS``) loads such a directory; the single
@@ -26,6 +28,7 @@ ENV_CREDENTIALS = "UAV_CREDENTIALS"
 ENV_PASSWORD = "UAV_PASSWORD"
 CA_FILE, CERT_FILE, KEY_FILE = "ca.pem", "cert.pem", "key.pem"
 LOGIN_FILE, PASSWORDS_FILE = "login", "passwords"
+SIGN_KEY_FILE, AUTHORITY_FILE = "sign.key", "authority.toml"
 
 
 @dataclass(frozen=True)

@@ -19,13 +19,14 @@ from typing import Any
 
 import zenoh
 
-from fabric import discovery, keys, messages
+from fabric import discovery, keys, messages, signing
 from fabric.errors import InvalidKeyError
 from fabric.messages import Ack, Encoding, Telemetry, VehicleState
 
 log = logging.getLogger(__name__)
 
-CommandCallback = Callable[[str, bytes, float], None]  # (key name, payload, monotonic now)
+# (key name, payload, monotonic now, the key expression it was put on, its attachment)
+CommandCallback = Callable[[str, bytes, float, str, bytes | None], None]
 StateProvider = Callable[[], VehicleState]
 MAX_ACK_PUBLISHERS = 256  # sources answered through a cached publisher; older ones re-made
 
@@ -78,16 +79,31 @@ class VehicleEndpoint:
         now = time.monotonic()
         key = str(sample.key_expr)
         name = key.rsplit("/", 1)[-1]
-        self._on_command(name, sample.payload.to_bytes(), now)
+        attachment = sample.attachment
+        signature = attachment.to_bytes() if attachment is not None else None
+        self._on_command(name, sample.payload.to_bytes(), now, key, signature)
 
     def _on_query(self, query: zenoh.Query) -> None:
         query.reply(keys.state(self.vehicle), messages.encode(self._state()))
 
-    def publish_ack(self, ack: Ack, encoding: Encoding = "msgpack") -> None:
+    def publish_ack(
+        self,
+        ack: Ack,
+        encoding: Encoding = "msgpack",
+        key: bytes | None = None,
+        fleet: str = "default",
+    ) -> None:
+        """Publish ``ack``; with ``key`` (the secret of the source it answers), signed."""
         pub = self._ack_publishers.get(ack.source)
         if pub is None:
             pub = self._ack_publisher(ack.source)
-        pub.put(messages.encode(ack, encoding))
+        payload = messages.encode(ack, encoding)
+        if key is None:
+            pub.put(payload)
+            return
+        key_expr = str(pub.key_expr)
+        pub.put(payload, attachment=signing.sign_ack(key, fleet, self.vehicle, key_expr, payload,
+                                                     time.time()))  # fmt: skip
 
     def _ack_publisher(self, source: str) -> zenoh.Publisher:
         """A declared publisher per source (cheaper per put than a key string)."""

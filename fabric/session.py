@@ -27,11 +27,13 @@ import json
 import os
 import socket
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import zenoh
 
 from fabric import credentials as creds_mod
+from fabric import signing
 from fabric.credentials import Credentials
 from fabric.errors import ConfigError
 
@@ -40,6 +42,7 @@ DEFAULT_ROUTER_LISTEN = "tcp/0.0.0.0:7447"
 DEFAULT_SECURE_LISTEN = "tls/0.0.0.0:7447"
 DEFAULT_LEASE_MS = 800
 ENV_CONNECT = "UAV_CONNECT"  # comma-separated endpoints, the default of --connect
+ENV_SIGN_KEY = "UAV_SIGN_KEY"  # the default of --sign-key
 
 
 @dataclass(frozen=True)
@@ -158,6 +161,12 @@ def _add_credential_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help=f"file holding the password (or env {creds_mod.ENV_PASSWORD})",
     )
+    group.add_argument(
+        "--sign-key",
+        metavar="FILE",
+        help=f"sign commands with this secret (env {ENV_SIGN_KEY}; default: DIR/sign.key "
+        "of --credentials)",
+    )
 
 
 def credentials_from_args(args: argparse.Namespace) -> Credentials:
@@ -171,6 +180,35 @@ def credentials_from_args(args: argparse.Namespace) -> Credentials:
         password_file=getattr(args, "password_file", None),
         password=os.environ.get(creds_mod.ENV_PASSWORD),
     )
+
+
+def credentials_dir(args: argparse.Namespace) -> Path | None:
+    found = getattr(args, "credentials", None) or os.environ.get(creds_mod.ENV_CREDENTIALS)
+    return Path(found) if found else None
+
+
+def sign_key_path(args: argparse.Namespace) -> Path | None:
+    """The signing secret the flags, the environment or the credentials name (or None)."""
+    given = getattr(args, "sign_key", None) or os.environ.get(ENV_SIGN_KEY)
+    if given:
+        return Path(given)
+    folder = credentials_dir(args)
+    if folder is not None and (folder / creds_mod.SIGN_KEY_FILE).is_file():
+        return folder / creds_mod.SIGN_KEY_FILE
+    return None
+
+
+def signer_from_args(
+    args: argparse.Namespace, source: str, fleet: str = "default"
+) -> signing.Signer | None:
+    """A signer for ``source`` when a signing key is configured, else None (unsigned)."""
+    path = sign_key_path(args)
+    if path is None:
+        return None
+    try:
+        return signing.Signer(source, signing.read_key(path), fleet)
+    except signing.SignatureError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def profile_from_args(args: argparse.Namespace, *, router: bool = False) -> Profile:

@@ -4,7 +4,9 @@ The core's MAVLink goes to the sim's link 0 as bytes and back (``link_up = False
 both ways, as a cut cable would); STATUSTEXTs arrive a step after the rest, as from
 ArduPilot, which queues them behind its COMMAND_ACKs (``late_texts=False``: as the sim
 sends them); a second client on link 1 (``gcs``) stands for a pilot
-or ground station acting behind the agent's back. Every effect is recorded.
+or ground station acting behind the agent's back. Every effect is recorded. The
+ground station ``operator`` is a trusted source (``OPERATOR_KEY``): what it sends is
+signed, as a real one's would be.
 """
 
 from __future__ import annotations
@@ -13,11 +15,13 @@ import itertools
 from collections.abc import Callable
 from typing import Any
 
-from fabric import messages
+import msgspec
+
+from fabric import keys, messages, signing
 from fabric.messages import Ack, Command
 from vehicles import mavlink as mav
 from vehicles.agent.commands import library  # noqa: F401  (registers the built-in commands)
-from vehicles.agent.config import VehicleConfig
+from vehicles.agent.config import SourcePolicy, VehicleConfig
 from vehicles.agent.core import AckPublish, Emit, Executed, MavOut, TelemetryOut, VehicleCore
 from vehicles.agent.registry import REGISTRY, Registry
 from vehicles.mavlink import MAV_COMP_ID_ONBOARD_COMPUTER, Codec
@@ -25,6 +29,16 @@ from vehicles.sim.config import VehicleConfig as SimConfig
 from vehicles.sim.vehicle import SimVehicle
 
 WALL0 = 1_700_000_000.0
+OPERATOR_KEY = bytes(range(32))
+
+
+def with_operator(config: VehicleConfig) -> VehicleConfig:
+    """``config`` with ``operator`` a trusted ground station, unless it names its own."""
+    if config.authority.sources:
+        return config
+    operator = SourcePolicy(key=OPERATOR_KEY.hex(), gcs=True)
+    authority = msgspec.structs.replace(config.authority, sources={"operator": operator})
+    return msgspec.structs.replace(config, authority=authority)
 
 
 class Pair:
@@ -42,8 +56,12 @@ class Pair:
         self.drop_heartbeats = 0  # lose the autopilot's next N heartbeats on the way
         self.dt = dt
         self.sim = SimVehicle(sim or SimConfig(sysid=1, ekf_delay_s=3.0), 0.0)
-        self.config = config or VehicleConfig(id="1", system_id=1, arm_wait_s=30.0)
+        self.config = with_operator(config or VehicleConfig(id="1", system_id=1, arm_wait_s=30.0))
         self.core = VehicleCore(self.config, 0.0, registry)
+        self.signers = {
+            name: signing.Signer(name, signing.decode_key(policy.key))
+            for name, policy in self.config.authority.sources.items()
+        }
         self.codec = Codec(self.sim.sysid, MAV_COMP_ID_ONBOARD_COMPUTER)
         self.link_up = True
         self.acks: list[Ack] = []
@@ -118,7 +136,9 @@ class Pair:
         id: str | None = None,
         ttl_s: float | None = None,
         payload: bytes | None = None,
+        signed: bool = True,
     ) -> str:
+        """Send as ``source``; signed (``signed``) when it is one of the trusted ones."""
         cid = id or f"c{next(self.ids)}"
         if payload is None:
             cmd = Command(
@@ -130,7 +150,11 @@ class Pair:
                 issued_at=WALL0 + self.t if ttl_s else None,
             )
             payload = messages.encode(cmd)
-        self._effects(self.core.handle_command(name, payload, self.t, WALL0 + self.t))
+        wall = WALL0 + self.t
+        key_expr = keys.cmd(self.core.vehicle, name)
+        signer = self.signers.get(source) if signed else None
+        signature = signer.sign(key_expr, payload, wall) if signer is not None else None
+        self._effects(self.core.handle_command(name, payload, self.t, wall, key_expr, signature))
         return cid
 
     def statuses(self, cid: str) -> list[str]:

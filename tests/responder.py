@@ -20,7 +20,7 @@ from fabric.messages import Ack, Position, VehicleState
 def make_responder(zs: object, vehicle: str) -> VehicleEndpoint:
     holder: list[VehicleEndpoint] = []
 
-    def on_command(name: str, payload: bytes, _now: float) -> None:
+    def on_command(name: str, payload: bytes, _now: float, _key: str, _sig: bytes | None) -> None:
         ep = holder[0]
         try:
             decoded = messages.decode_command(payload, name)

@@ -70,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
             name=args.name,
             priority=args.priority,
             stop_when_landed=False,
+            args=args,
         )
         loop = CropRowLoop(rt, source, args)
         print(f"{rt.name} ready: vehicle {args.vehicle}, camera {spec}", flush=True)

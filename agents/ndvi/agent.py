@@ -208,7 +208,12 @@ def run(args: argparse.Namespace) -> int:
         source = open_source(spec, session=zs)
         red = open_source(args.red_source, session=zs) if args.red_source else None
         rt = AgentRuntime(
-            zs, "ndvi", args.vehicle, name=args.name, stop_when_landed=args.until_landed
+            zs,
+            "ndvi",
+            args.vehicle,
+            name=args.name,
+            stop_when_landed=args.until_landed,
+            args=args,
         )
         loop = NdviLoop(rt, source, red, ReadingStore(args.db or f"ndvi-{args.vehicle}.db"), args)
         print(

@@ -34,7 +34,7 @@ def secure(
 @pytest.fixture
 def observer(secure: SecureFleet) -> Iterator[Observer]:
     with secure.session("operator") as zs:
-        obs = Observer(zs)
+        obs = Observer(zs, secure.signer("operator"))
         try:
             yield obs
         finally:

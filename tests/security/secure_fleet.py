@@ -14,7 +14,7 @@ from pathlib import Path
 import zenoh
 from support import UAV, Proc, free_port, run_uav
 
-from fabric import credentials, keys, messages
+from fabric import credentials, keys, messages, signing
 from fabric.authority import Authority
 from fabric.client import Client
 from fabric.credentials import Credentials
@@ -51,6 +51,14 @@ class SecureFleet:
         with open_session(self.profile(self.creds(name))) as zs:
             yield zs
 
+    def signer(self, name: str) -> signing.Signer:
+        """The node's command signer, from the sign.key `uav certs` gave it."""
+        path = self.authority.node_dir(name) / credentials.SIGN_KEY_FILE
+        return signing.Signer(name, signing.read_key(path))
+
+    def client(self, zs: zenoh.Session, name: str, **kw: object) -> Client:
+        return Client(zs, name, signer=self.signer(name), **kw)  # type: ignore[arg-type]
+
     def cli_args(self, name: str) -> list[str]:
         return ["--connect", self.endpoint, "--credentials", str(self.authority.node_dir(name))]
 
@@ -67,8 +75,8 @@ class Observer:
     """The operator's view: every ack of every vehicle, and a barrier that proves anything
     sent before it has reached (or been dropped before) the vehicle."""
 
-    def __init__(self, zs: zenoh.Session) -> None:
-        self.client = Client(zs, "operator", priority=100)
+    def __init__(self, zs: zenoh.Session, signer: signing.Signer) -> None:
+        self.client = Client(zs, "operator", priority=100, signer=signer)
         self.acks: queue.SimpleQueue[tuple[str, Ack]] = queue.SimpleQueue()
         self.seen: list[tuple[str, Ack]] = []
 

@@ -131,7 +131,7 @@ def test_an_agent_command_outside_its_grant_never_reaches_the_vehicle(
 def test_an_agent_granted_command_goes_through(secure: SecureFleet, observer: Observer) -> None:
     """The positive control of the test above: the same path delivers a granted command."""
     with secure.session("croprow") as zs:
-        client = Client(zs, "croprow")
+        client = secure.client(zs, "croprow")
         assert client.send("1", "get_position").wait(timeout_s=20).status == "done"
         zs.put(keys.cmd("1", "arm"), _command("croprow", "attack-2"), congestion_control=BLOCK)
         ack = client.send("1", "log", {"record": {"note": "after the attack"}}).wait(20)

@@ -165,7 +165,7 @@ def test_simulator_killed_mid_flight_is_reported_and_recovered(router: str) -> N
     vehicle = start_vehicle("1", autopilots[0], router)
     try:
         with open_session(profile(router)) as zs:
-            client = Client(zs, "operator")
+            client = Client(zs, "ground")
             assert client.send("1", "takeoff", {"alt_m": 5}).wait(60).status == "done"
             sim.kill()
             wait_status(client, "1", lambda s: s.link == "lost", 10)
@@ -206,13 +206,13 @@ def test_priority_arbitration(router: str) -> None:
     fleet = Fleet(router, 1)
     try:
         with open_session(profile(router)) as zh, open_session(profile(router)) as zl:
-            high, low = Client(zh, "operator", priority=100), Client(zl, "croprow", priority=1)
+            high, low = Client(zh, "ground", priority=100), Client(zl, "croprow", priority=1)
             token = declare_agent(zl, "croprow")
             assert high.send("1", "takeoff", {"alt_m": 4}).wait(60).status == "done"
             moving = high.send("1", "move_by", {"forward_m": 20})
             refused = low.send("1", "move_by", {"right_m": 1}).wait(10)
             assert refused.status == "rejected"
-            assert "held by operator" in refused.detail
+            assert "held by ground" in refused.detail
             assert low.send("1", "get_position").wait(10).status == "done"  # not motion
             assert moving.wait(60).status == "done"
             token.undeclare()

@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = vconfig.replace(cfg, plugins=[*cfg.plugins, *args.plugin])
     if not cfg.id:
         raise ConfigError("the vehicle needs an id: --id ID or `id` in --config")
+    cfg = _with_authority(cfg, args)
     with session.open_session(session.profile_from_args(args)) as zs:
         try:
             agent = VehicleAgent(zs, cfg, trace=args.trace_executed)
@@ -51,3 +52,26 @@ def run(args: argparse.Namespace) -> int:
         print(f"vehicle {cfg.id} ready: autopilot {cfg.autopilot}", flush=True)
         agent.run()
     return 0
+
+
+def _with_authority(cfg: Any, args: argparse.Namespace) -> Any:
+    """The config's ``[authority]``, else its credentials' ``authority.toml``. Fail closed:
+    a vehicle given credentials (the secure setup) never takes unsigned commands unless
+    its own config says so, and refuses to start with nobody it trusts."""
+    from fabric.credentials import AUTHORITY_FILE  # noqa: PLC0415
+    from vehicles.agent import config as vconfig  # noqa: PLC0415
+
+    folder = session.credentials_dir(args)
+    if folder is None or cfg.authority.sources:
+        return cfg
+    path = folder / AUTHORITY_FILE
+    if not path.is_file():
+        raise ConfigError(
+            f"{folder} has no {AUTHORITY_FILE} and the config no [authority]: a vehicle "
+            "with credentials needs to know who may command it (reissue it with `uav certs "
+            "issue`, which writes it)"
+        )
+    try:
+        return vconfig.replace(cfg, authority=vconfig.load_authority(str(path)))
+    except vconfig.ConfigFileError as exc:
+        raise ConfigError(str(exc)) from None

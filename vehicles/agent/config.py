@@ -10,6 +10,8 @@ from typing import Annotated
 import msgspec
 from msgspec import Meta, Struct
 
+from fabric import signing
+
 
 class ConfigFileError(Exception):
     """A configuration file that cannot be read; the message names the field."""
@@ -51,6 +53,27 @@ class Access(Struct, forbid_unknown_fields=True, frozen=True):
     commands: dict[str, list[str]] = {}  # source -> commands it may send ("*": all)
 
 
+class SourcePolicy(Struct, forbid_unknown_fields=True, frozen=True):
+    """A trusted source: the secret it signs with, what it may send, its priority cap."""
+
+    key: str = ""  # hex-encoded 32-byte secret, or:
+    key_file: str = ""  # a file holding it (relative to the config file's folder)
+    commands: list[str] = msgspec.field(default_factory=lambda: ["*"])  # "*": every one
+    priority_max: Annotated[int, Meta(ge=0, le=255)] = 255
+    gcs: bool = False  # a ground station: may take over from the vehicle's own hold/RTL
+
+
+class Authority(Struct, forbid_unknown_fields=True, frozen=True):
+    """Who may command this vehicle. The default is the open setup: unsigned commands
+    from any source (the thesis' bare JSON clients), with no ground-station powers."""
+
+    anonymous: bool = True  # unsigned commands accepted
+    anonymous_commands: list[str] = msgspec.field(default_factory=lambda: ["*"])
+    anonymous_priority_max: Annotated[int, Meta(ge=0, le=255)] = 255
+    window_s: Annotated[float, Meta(gt=0, le=300)] = 10.0  # signature timestamps
+    sources: dict[str, SourcePolicy] = {}
+
+
 class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     id: str = ""
     autopilot: str = "tcp:127.0.0.1:5760"
@@ -60,6 +83,7 @@ class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     rates: Rates = Rates()
     tolerances: Tolerances = Tolerances()
     access: Access = Access()
+    authority: Authority = Authority()
     lease_s: Annotated[float, Meta(gt=0)] = 3.0
     arm_wait_s: Annotated[float, Meta(ge=0)] = 60.0  # ArduCopter's EKF takes ~40 s
     rtl_timeout_s: Annotated[float, Meta(gt=0)] = 600.0
@@ -74,19 +98,52 @@ def replace(config: VehicleConfig, **changes: object) -> VehicleConfig:
 
 
 def load(path: str | None, **overrides: object) -> VehicleConfig:
-    """Read ``path`` (``.toml`` or ``.json``) and apply non-None ``overrides``."""
-    raw: dict[str, object] = {}
-    if path:
-        text = _read(path)
-        try:
-            raw = tomllib.loads(text) if path.endswith(".toml") else json.loads(text)
-        except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-            raise ConfigFileError(f"{path}: {exc}") from None
+    """Read ``path`` (``.toml`` or ``.json``) and apply non-None ``overrides``; the
+    authority's key files are read, so that the config holds every key it names."""
+    raw = _parse(path) if path else {}
     raw.update({k: v for k, v in overrides.items() if v is not None})
     try:
-        return msgspec.convert(raw, VehicleConfig)
+        config = msgspec.convert(raw, VehicleConfig)
     except msgspec.ValidationError as exc:
         raise ConfigFileError(f"{path or 'flags'}: {exc}") from None
+    base = Path(path).parent if path else Path.cwd()
+    return replace(config, authority=resolve_keys(config.authority, base, path or "flags"))
+
+
+def load_authority(path: str) -> Authority:
+    """An ``authority.toml`` as ``uav certs`` writes it for a vehicle (its keys inline)."""
+    try:
+        authority = msgspec.convert(_parse(path), Authority)
+    except msgspec.ValidationError as exc:
+        raise ConfigFileError(f"{path}: {exc}") from None
+    return resolve_keys(authority, Path(path).parent, path)
+
+
+def resolve_keys(authority: Authority, base: Path, where: str) -> Authority:
+    """Every source's ``key_file`` read into its ``key``; each key checked."""
+    sources = {}
+    for name, given in authority.sources.items():
+        policy = given
+        if policy.key_file and not policy.key:
+            key = _read(str(base / policy.key_file)).strip()
+            policy = msgspec.structs.replace(policy, key=key)
+        try:
+            signing.decode_key(policy.key, f"{where}: authority.sources.{name}.key")
+        except signing.SignatureError as exc:
+            raise ConfigFileError(str(exc)) from None
+        sources[name] = policy
+    return msgspec.structs.replace(authority, sources=sources)
+
+
+def _parse(path: str) -> dict[str, object]:
+    text = _read(path)
+    try:
+        raw = tomllib.loads(text) if path.endswith(".toml") else json.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigFileError(f"{path}: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ConfigFileError(f"{path}: expected a table of settings")
+    return raw
 
 
 def _read(path: str) -> str:

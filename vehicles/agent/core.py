@@ -19,12 +19,12 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
-from fabric import keys, messages
+from fabric import keys, messages, signing
 from fabric.errors import DecodeError, InvalidKeyError
 from fabric.messages import Ack, Status, VehicleState
 from vehicles import mavlink as mav
 from vehicles.agent import safety
-from vehicles.agent.config import VehicleConfig
+from vehicles.agent.config import SourcePolicy, VehicleConfig
 from vehicles.agent.executor import (
     AckOut,
     Cancel,
@@ -44,6 +44,8 @@ log = logging.getLogger(__name__)
 
 INTERNAL_SOURCE = "vehicle"
 INTERNAL_PRIORITY = 1_000  # above any network priority (0..255)
+# refusals of who sent a command: counted even for a re-sent id (which gets no second ack)
+AUTH_REFUSALS = frozenset({"signature", "unsigned", "replay"})
 
 
 # Effects are plain slotted records: built several times per command, and a frozen
@@ -59,6 +61,7 @@ class MavOut:
 class AckPublish:
     ack: Ack
     encoding: messages.Encoding
+    key: bytes | None = None  # sign with this (the secret of the source it answers)
 
 
 @dataclass(slots=True)
@@ -79,7 +82,17 @@ Effect = MavOut | AckPublish | TelemetryOut | Emit | Executed
 
 
 class VehicleCore:
-    def __init__(self, config: VehicleConfig, now: float, registry: Registry = REGISTRY) -> None:
+    def __init__(
+        self,
+        config: VehicleConfig,
+        now: float,
+        registry: Registry = REGISTRY,
+        *,
+        wall: float = 0.0,
+        fleet: str = "default",
+    ) -> None:
+        """``wall``: the unix time now (signed commands stamped before it are refused: a
+        restarted agent has forgotten which ones it took); ``fleet``: signed with."""
         self.vehicle = keys.validate_id(config.id)
         self.config = config
         self.registry = registry
@@ -100,33 +113,57 @@ class VehicleCore:
         self._lost_source = ""
         self._setpoint_at: dict[str, float] = {}
         self._model_version = 0  # counts the model's updates: a safety check stays valid
+        auth = config.authority
+        self.fleet = fleet
+        self._keys = {name: signing.decode_key(p.key) for name, p in auth.sources.items()}
+        self._guard = signing.ReplayGuard(auth.window_s, floor_us=int(wall * 1e6))
+        # names nobody may use unsigned: the vehicle's own, ground stations, trusted sources
+        self._reserved = {INTERNAL_SOURCE, *config.controller_loss.gcs_sources, *self._keys}
 
     # --- commands ----------------------------------------------------------------------
 
     def handle_command(
-        self, key_name: str, payload: bytes, now: float, wall: float
+        self,
+        key_name: str,
+        payload: bytes,
+        now: float,
+        wall: float,
+        key_expr: str = "",
+        attachment: bytes | None = None,
     ) -> list[Effect]:
-        """A payload from ``uav/<id>/cmd/<key_name>``."""
+        """A payload from ``uav/<id>/cmd/<key_name>`` (published on ``key_expr``: a fleet
+        command's is ``uav/*/cmd/<name>``), with its put's attachment (a signature)."""
         self._now = now
-        req = self._admit(key_name, payload, now, wall)
+        req = self._admit(key_name, payload, now, wall, key_expr, attachment)
         if req is not None:
             self._apply(self.executor.submit(req, now), now)
         return self._drain()
 
-    def _reject(self, reason: str, counter: str, ident: tuple[str, str, str], name: str) -> None:
+    def _reject(
+        self,
+        reason: str,
+        counter: str,
+        ident: tuple[str, str, str],
+        name: str,
+        key: bytes | None = None,
+    ) -> None:
         source, cmd_id, enc = ident
         if self.executor.known(source, cmd_id):
             # a re-send of a command we have (whatever it says now): answering it would put
             # a second terminal ack on the first one's id
-            self.executor.duplicates += 1
+            if counter in AUTH_REFUSALS:
+                self.rejected[counter] += 1
+            else:
+                self.executor.duplicates += 1
             return
         self.rejected[counter] += 1
         cmd_id = cmd_id or f"auto-{next(self._auto_ids)}"  # as an accepted one would get
         ack = Ack(id=cmd_id, command=name, status="rejected", vehicle=self.vehicle,
                   source=source, detail=reason)  # fmt: skip
-        self._out.append(AckPublish(ack, enc))  # type: ignore[arg-type]
+        self._out.append(AckPublish(ack, enc, key))  # type: ignore[arg-type]
 
-    def _admit(self, key_name: str, payload: bytes, now: float, wall: float) -> Request | None:
+    def _decode(self, key_name: str, payload: bytes) -> tuple[Any, Any] | None:
+        """The decoded command and the registered spec of its key, or None (answered)."""
         if len(payload) > messages.MAX_PAYLOAD_BYTES:
             self.rejected["oversized"] += 1  # not even the source is read: counted only
             log.warning("command of %d bytes on %s dropped", len(payload), key_name)
@@ -152,52 +189,125 @@ class VehicleCore:
                 return None
             self._reject(f"malformed command: {exc}", "decode", who, key_name)
             return None
+        return decoded, registered
+
+    def _admit(
+        self,
+        key_name: str,
+        payload: bytes,
+        now: float,
+        wall: float,
+        key_expr: str = "",
+        attachment: bytes | None = None,
+    ) -> Request | None:
+        if (found := self._decode(key_name, payload)) is None:
+            return None
+        decoded, registered = found
         cmd, name = decoded.command, decoded.name
         ident = (cmd.source, cmd.id or f"auto-{next(self._auto_ids)}", decoded.encoding)
+        key_expr = key_expr or keys.cmd(self.vehicle, key_name)
+        policy, refusal = self._authenticate(cmd.source, key_expr, payload, attachment, wall)
+        if refusal:
+            self._reject(refusal[1], refusal[0], ident, name)
+            return None
+        key = self._keys[cmd.source] if policy is not None else None
         if reason := self._access(cmd.source, name):
-            self._reject(reason, "access", ident, name)
+            self._reject(reason, "access", ident, name, key)
+            return None
+        if reason := self._authorise(policy, cmd, name):
+            self._reject(reason, "authority", ident, name, key)
             return None
         spec = registered if registered is not None and registered.name == name else None
         spec = spec or self.registry.get(name)  # the key may carry a thesis alias
         if spec is None:
             known = ", ".join(self.registry.names())
-            self._reject(f"unknown command {name!r}; known: {known}", "unknown", ident, name)
+            self._reject(f"unknown command {name!r}; known: {known}", "unknown", ident, name, key)
             return None
         try:
             args = self.registry.validate(spec, cmd.args)
         except ArgumentError as exc:
-            self._reject(str(exc), "arguments", ident, name)
+            self._reject(str(exc), "arguments", ident, name, key)
             return None
         if reason := safety.check(args, self.model, self.config.safety):
-            self._reject(reason, "safety", ident, name)
+            self._reject(reason, "safety", ident, name, key)
             return None
         if spec.needs_link and not self.model.link_up:
             reason = f"autopilot link lost: nothing heard from it for {LINK_TIMEOUT_S:g} s"
-            self._reject(reason, "link", ident, name)
+            self._reject(reason, "link", ident, name, key)
             return None
         expires = None
         if cmd.ttl_s is not None:
             age = max(0.0, wall - cmd.issued_at) if cmd.issued_at is not None else 0.0
             expires = now + cmd.ttl_s - age
-        priority = self._priority(cmd.source, cmd.priority, spec.kind != "plain", now)
+        gcs = policy is not None and (policy.gcs or cmd.source in self._gcs_names)
+        priority = self._priority(cmd.priority, spec.kind != "plain", gcs, now)
         meta: dict[str, Any] = {"checked": self._model_version}
+        if key is not None:
+            meta["key"] = key
         if not cmd.id:
             meta["auto_id"] = True
         return Request(ident[1], cmd.source, name, args, priority, spec.kind,
                        decoded.encoding, now, expires, meta)  # fmt: skip
 
-    def _priority(self, source: str, priority: int, motion: bool, now: float) -> int:
-        """A ground station may always take over from the vehicle's own hold or RTL (as a
-        pilot can leave an ArduPilot failsafe by changing mode); nobody else can."""
-        holder = self.executor.holder(now)
-        if (
-            motion
-            and holder is not None
-            and holder.source == INTERNAL_SOURCE
-            and source in self.config.controller_loss.gcs_sources
-        ):
-            return INTERNAL_PRIORITY + 1
+    def _priority(self, priority: int, motion: bool, gcs: bool, now: float) -> int:
+        """An authenticated ground station may always take over from the vehicle's own
+        hold or RTL (as a pilot can leave an ArduPilot failsafe by changing mode); nobody
+        else can."""
+        if motion and gcs:
+            holder = self.executor.holder(now)
+            if holder is not None and holder.source == INTERNAL_SOURCE:
+                return INTERNAL_PRIORITY + 1
         return priority
+
+    @property
+    def _gcs_names(self) -> list[str]:
+        return self.config.controller_loss.gcs_sources
+
+    def _authenticate(
+        self, source: str, key_expr: str, payload: bytes, attachment: bytes | None, wall: float
+    ) -> tuple[SourcePolicy | None, tuple[str, str] | None]:
+        """The trusted source's policy (None: an unsigned command, allowed), or the
+        refusal (counter, reason)."""
+        auth = self.config.authority
+        if attachment is None:
+            if source in self._reserved:
+                return None, ("unsigned", f"source {source!r} is reserved: its commands "
+                              "must be signed (a ground station or a trusted source)")  # fmt: skip
+            if not auth.anonymous:
+                return None, ("unsigned", "unsigned command: this vehicle accepts only "
+                              "commands signed by its trusted sources")  # fmt: skip
+            return None, None
+        try:
+            signed = signing.parse(attachment)
+        except signing.SignatureError as exc:
+            return None, ("signature", str(exc))
+        if signed.signer != source:
+            return None, ("signature", f"signed by {signed.signer!r} but sent as {source!r}")
+        key = self._keys.get(source)
+        if key is None:
+            return None, ("signature", f"source {source!r} is not trusted by this vehicle")
+        if not signing.verify(key, signing.COMMAND, self.fleet, key_expr, payload, signed):
+            return None, ("signature", f"the signature of {source!r} does not verify")
+        if reason := self._guard.check(source, signed.ts_us, wall):
+            return None, ("replay", reason)
+        self._guard.accept(source, signed.ts_us)
+        return auth.sources[source], None
+
+    def _authorise(self, policy: SourcePolicy | None, cmd: messages.Command, name: str) -> str:
+        """What the authority allows this source (trusted, or unsigned) to send."""
+        auth = self.config.authority
+        allowed = policy.commands if policy is not None else auth.anonymous_commands
+        cap = policy.priority_max if policy is not None else auth.anonymous_priority_max
+        who = f"source {cmd.source!r}" if policy is not None else "an unsigned source"
+        if (
+            "*" not in allowed
+            and name not in allowed
+            and messages.canonical_command(name) not in allowed
+        ):
+            return f"{who} may not send {name!r}"
+        if cmd.priority > cap:
+            return f"priority {cmd.priority} is above the cap of {who} ({cap})"
+        return ""
 
     def _access(self, source: str, name: str) -> str:
         acl = self.config.access
@@ -236,7 +346,7 @@ class VehicleCore:
             self._setpoint_at[req.source] = req.received_at
         ack = Ack(id=req.id, command=req.name, status=eff.status, vehicle=self.vehicle,
                   source=req.source, detail=eff.detail, result=eff.result)  # fmt: skip
-        self._out.append(AckPublish(ack, req.encoding))  # type: ignore[arg-type]
+        self._out.append(AckPublish(ack, req.encoding, req.meta.get("key")))  # type: ignore[arg-type]
 
     def _start(self, req: Request, now: float) -> None:
         spec = self.registry.get(req.name)
@@ -384,7 +494,10 @@ class VehicleCore:
         self._lost_source = source
         self.submit_internal("hold", now)
         cl = self.config.controller_loss
-        if source not in cl.gcs_sources and cl.rtl_after_s > 0:
+        gcs = source in cl.gcs_sources or (
+            source in self.config.authority.sources and self.config.authority.sources[source].gcs
+        )
+        if not gcs and cl.rtl_after_s > 0:
             self._rtl_at = now + cl.rtl_after_s
 
     def handle_agent(self, name: str, online: bool, now: float) -> list[Effect]:

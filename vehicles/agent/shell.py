@@ -74,7 +74,7 @@ class VehicleAgent:
         self.config = config
         self.endpoint_spec = parse_endpoint(config.autopilot)
         self.trace = trace
-        self.core = VehicleCore(config, time.monotonic())
+        self.core = VehicleCore(config, time.monotonic(), wall=time.time())
         self.lock = threading.Lock()  # the core, the link and the codec's sequence number
         # what the core's calls left to publish, in their order (deque: thread-safe ends)
         self.outbox: deque[Callable[[], None]] = deque()
@@ -102,10 +102,15 @@ class VehicleAgent:
         with contextlib.suppress(BlockingIOError):  # already awake
             self._wake_w.send(b"\0")
 
-    def _on_command(self, name: str, payload: bytes, _received: float) -> None:
+    def _on_command(
+        self, name: str, payload: bytes, _received: float, key_expr: str, signature: bytes | None
+    ) -> None:
         wall = time.time()
         with self.lock:
-            self._dispatch(self.core.handle_command(name, payload, time.monotonic(), wall), wall)
+            effects = self.core.handle_command(
+                name, payload, time.monotonic(), wall, key_expr, signature
+            )
+            self._dispatch(effects, wall)
         self._wake()
 
     def _on_ping(self, sample: zenoh.Sample) -> None:
@@ -261,7 +266,7 @@ class VehicleAgent:
 
     def _publish_ack(self, eff: AckPublish) -> None:
         eff.ack.at = time.time()
-        self.endpoint.publish_ack(eff.ack, eff.encoding)
+        self.endpoint.publish_ack(eff.ack, eff.encoding, eff.key, self.core.fleet)
 
     def _trace(self, eff: Executed, written: float, received: float | None) -> None:
         """Bench: when the handler's first MAVLink message was on the link (unix time), and

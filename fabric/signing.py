@@ -1,0 +1,193 @@
+"""Signed commands and acks, modelled on MAVLink 2 message signing (pure, no IO).
+
+Theory of operation. Each trusted source holds a 32-byte secret that it shares with the
+vehicles that trust it (MAVLink 2 signing shares one secret per link the same way). A
+signed put carries a zenoh attachment::
+
+    b"U1" | timestamp (8 bytes, big-endian, microseconds since the Unix epoch)
+          | len(signer) (1 byte) | signer (ASCII) | tag (16 bytes)
+
+The tag is HMAC-SHA256, truncated to 128 bits, over a domain label (command or ack), the
+fleet's name, the key expression the put was published on, the timestamp, the signer
+and the payload: a signature can't be moved to another vehicle's key, another command
+name, another fleet, or from a command to an ack. A command's signer is its source; an
+ack is signed by the vehicle with the secret of the source it answers, so only that
+source (and the vehicles that trust it) can make or check it.
+
+Replay: a receiver accepts a source's command only if its timestamp lies within a window
+of its own clock (default 10 s, so hosts' clocks must agree to within that) and is newer
+than the last one it accepted from that source (:class:`ReplayGuard`). A receiver that
+restarts forgets the last timestamps; it then refuses anything stamped before it started.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import os
+import secrets
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from fabric.errors import FabricError
+
+KEY_BYTES = 32
+TAG_BYTES = 16
+MAGIC = b"U1"
+COMMAND = b"uav-fabric/command/1\0"
+ACK = b"uav-fabric/ack/1\0"
+DEFAULT_WINDOW_S = 10.0
+MAX_SIGNER = 64
+_HEAD = len(MAGIC) + 8 + 1
+
+
+class SignatureError(FabricError):
+    """An attachment that is not a signature, or a key file that is not a key."""
+
+
+@dataclass(frozen=True, slots=True)
+class Signed:
+    """A parsed signature attachment."""
+
+    signer: str
+    ts_us: int
+    tag: bytes
+
+
+def new_key() -> bytes:
+    return secrets.token_bytes(KEY_BYTES)
+
+
+def encode_key(key: bytes) -> str:
+    return key.hex() + "\n"
+
+
+def decode_key(text: str, where: str = "key") -> bytes:
+    try:
+        key = bytes.fromhex(text.strip())
+    except ValueError:
+        raise SignatureError(f"{where}: not a hex-encoded key") from None
+    if len(key) != KEY_BYTES:
+        raise SignatureError(f"{where}: a key is {KEY_BYTES} bytes, this one {len(key)}")
+    return key
+
+
+def read_key(path: str | Path) -> bytes:
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise SignatureError(f"cannot read key {path}: {exc.strerror}") from None
+    return decode_key(text, str(path))
+
+
+def write_key(path: str | Path, key: bytes) -> None:
+    """Write ``key`` to a new file readable by its owner only."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(encode_key(key))
+    os.chmod(path, 0o600)
+
+
+def tag(key: bytes, domain: bytes, fleet: str, key_expr: str, signer: str, ts_us: int,
+        payload: bytes) -> bytes:  # fmt: skip
+    message = b"".join((domain, fleet.encode(), b"\0", key_expr.encode(), b"\0",
+                        ts_us.to_bytes(8, "big"), signer.encode(), b"\0", payload))  # fmt: skip
+    return hmac.digest(key, message, hashlib.sha256)[:TAG_BYTES]
+
+
+def attachment(signer: str, ts_us: int, mac: bytes) -> bytes:
+    name = signer.encode()
+    return b"".join((MAGIC, ts_us.to_bytes(8, "big"), len(name).to_bytes(1, "big"), name, mac))
+
+
+def parse(data: bytes) -> Signed:
+    """The signature in an attachment; raises :class:`SignatureError` naming what is wrong."""
+    if len(data) < _HEAD + TAG_BYTES or data[:2] != MAGIC:
+        raise SignatureError("the attachment is not a uav-fabric signature")
+    n = data[_HEAD - 1]
+    if n == 0 or n > MAX_SIGNER or len(data) != _HEAD + n + TAG_BYTES:
+        raise SignatureError("the signature attachment is malformed")
+    try:
+        signer = data[_HEAD : _HEAD + n].decode("ascii")
+    except UnicodeDecodeError:
+        raise SignatureError("the signature's signer is not ASCII") from None
+    return Signed(signer, int.from_bytes(data[2:10], "big"), data[_HEAD + n :])
+
+
+def verify(key: bytes, domain: bytes, fleet: str, key_expr: str, payload: bytes,
+           signed: Signed) -> bool:  # fmt: skip
+    expected = tag(key, domain, fleet, key_expr, signed.signer, signed.ts_us, payload)
+    return hmac.compare_digest(expected, signed.tag)
+
+
+class Signer:
+    """Signs one source's commands and checks the acks that answer them (thread-safe)."""
+
+    def __init__(self, source: str, key: bytes, fleet: str = "default") -> None:
+        self.source = source
+        self.key = key
+        self.fleet = fleet
+        self._last_us = 0
+        self._lock = threading.Lock()
+
+    def _stamp(self, wall: float) -> int:
+        with self._lock:  # strictly increasing, even when the wall clock is not
+            self._last_us = max(int(wall * 1e6), self._last_us + 1)
+            return self._last_us
+
+    def sign(self, key_expr: str, payload: bytes, wall: float) -> bytes:
+        """The attachment for a command put on ``key_expr``."""
+        ts = self._stamp(wall)
+        return attachment(self.source, ts, tag(self.key, COMMAND, self.fleet, key_expr,
+                                               self.source, ts, payload))  # fmt: skip
+
+    def ack_is_genuine(self, key_expr: str, payload: bytes, data: bytes | None) -> bool:
+        """An ack on ``key_expr`` is signed with this source's key."""
+        if data is None:
+            return False
+        try:
+            signed = parse(data)
+        except SignatureError:
+            return False
+        return verify(self.key, ACK, self.fleet, key_expr, payload, signed)
+
+
+def sign_ack(key: bytes, fleet: str, vehicle: str, key_expr: str, payload: bytes,
+             wall: float) -> bytes:  # fmt: skip
+    """The vehicle's signature on an ack, made with the secret of the source it answers."""
+    ts = int(wall * 1e6)
+    return attachment(vehicle, ts, tag(key, ACK, fleet, key_expr, vehicle, ts, payload))
+
+
+class ReplayGuard:
+    """Per source: the newest accepted timestamp; a window around the receiver's clock.
+
+    ``floor_us`` is when the receiver started: it has forgotten what it accepted before,
+    so it refuses anything older.
+    """
+
+    def __init__(self, window_s: float = DEFAULT_WINDOW_S, floor_us: int = 0) -> None:
+        self.window_us = int(window_s * 1e6)
+        self.floor_us = floor_us
+        self.last: dict[str, int] = {}
+
+    def check(self, source: str, ts_us: int, wall: float) -> str:
+        """Why ``ts_us`` from ``source`` is refused at ``wall``; "" if it is acceptable."""
+        now_us = int(wall * 1e6)
+        off = ts_us - now_us
+        if abs(off) > self.window_us:
+            way = "ahead of" if off > 0 else "behind"
+            return (f"signature timestamp {abs(off) / 1e6:.1f} s {way} this vehicle's clock "
+                    f"(window {self.window_us / 1e6:g} s): check the hosts' clocks")  # fmt: skip
+        last = self.last.get(source, self.floor_us)
+        if ts_us <= last:
+            if source not in self.last:
+                return (f"signature timestamp from before this vehicle agent started "
+                        f"({(last - ts_us) / 1e6:.3f} s earlier): send it again")  # fmt: skip
+            return (f"replayed or out of order: not newer than the last command from "
+                    f"{source} (by {(last - ts_us) / 1e6:.6f} s)")  # fmt: skip
+        return ""
+
+    def accept(self, source: str, ts_us: int) -> None:
+        self.last[source] = ts_us

@@ -1,0 +1,157 @@
+"""Command signatures: tags, attachments, the timestamp window and replay, by table and
+property (clock skew between hosts, a source restarting with an older clock)."""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from fabric import signing
+
+KEY = bytes(range(32))
+OTHER = bytes(range(1, 33))
+WALL = 1_800_000_000.0
+KEY_EXPR = "uav/1/cmd/takeoff"
+PAYLOAD = b'{"id":"c1","source":"operator","args":{"alt_m":5}}'
+
+
+def signed(signer: str = "operator", wall: float = WALL, key: bytes = KEY) -> bytes:
+    return signing.Signer(signer, key).sign(KEY_EXPR, PAYLOAD, wall)
+
+
+def check(data: bytes, *, key: bytes = KEY, fleet: str = "default", key_expr: str = KEY_EXPR,
+          payload: bytes = PAYLOAD, domain: bytes = signing.COMMAND) -> bool:  # fmt: skip
+    return signing.verify(key, domain, fleet, key_expr, payload, signing.parse(data))
+
+
+def test_a_signature_verifies_and_names_its_signer_and_time() -> None:
+    data = signed()
+    parsed = signing.parse(data)
+    assert (parsed.signer, parsed.ts_us) == ("operator", int(WALL * 1e6))
+    assert check(data)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"key": OTHER},
+        {"fleet": "farm-2"},
+        {"key_expr": "uav/2/cmd/takeoff"},  # another vehicle
+        {"key_expr": "uav/1/cmd/arm"},  # another command
+        {"payload": PAYLOAD.replace(b"5", b"9")},
+        {"domain": signing.ACK},  # a command's signature is not an ack's
+    ],
+)
+def test_a_signature_is_bound_to_everything_it_covers(change: dict[str, object]) -> None:
+    assert not check(signed(), **change)  # type: ignore[arg-type]
+
+
+@given(st.integers(min_value=0), st.integers(min_value=0, max_value=255))
+def test_any_flipped_byte_breaks_the_signature(position: int, flip: int) -> None:
+    data = bytearray(signed())
+    i = position % len(data)
+    data[i] ^= flip or 1
+    try:
+        ok = check(bytes(data))
+    except signing.SignatureError:
+        return  # no longer even a signature
+    assert not ok
+
+
+@given(st.binary(max_size=200))
+def test_the_parser_raises_only_its_own_error(data: bytes) -> None:
+    with contextlib.suppress(signing.SignatureError):
+        signing.parse(data)
+
+
+def test_an_ack_is_checked_with_the_source_key() -> None:
+    key_expr, payload = "uav/1/ack/operator", b"ack"
+    ack = signing.sign_ack(KEY, "default", "1", key_expr, payload, WALL)
+    me = signing.Signer("operator", KEY)
+    assert me.ack_is_genuine(key_expr, payload, ack)
+    assert not me.ack_is_genuine(key_expr, payload, None)  # unsigned
+    assert not me.ack_is_genuine(key_expr, b"forged", ack)
+    assert not me.ack_is_genuine("uav/2/ack/operator", payload, ack)
+    assert not signing.Signer("operator", OTHER).ack_is_genuine(key_expr, payload, ack)
+    # a command signature replayed as an ack does not pass
+    assert not me.ack_is_genuine(key_expr, payload, me.sign(key_expr, payload, WALL))
+
+
+@pytest.mark.parametrize(
+    ("last_s", "ts_s", "now_s", "refusal"),
+    [
+        (None, 100.0, 100.0, ""),
+        (None, 100.0, 109.9, ""),  # 9.9 s late: inside the window
+        (None, 100.0, 90.1, ""),  # the sender's clock 9.9 s ahead
+        (None, 100.0, 110.5, "behind"),
+        (None, 100.0, 89.0, "ahead of"),
+        (100.0, 100.0, 100.5, "replayed"),  # the same timestamp again
+        (100.0, 99.0, 100.5, "replayed"),  # an older one
+        (100.0, 100.000001, 100.5, ""),
+        (None, 49.0, 55.0, "before this vehicle agent started"),  # floor at 50
+    ],
+)
+def test_window_and_replay(last_s: float | None, ts_s: float, now_s: float, refusal: str) -> None:
+    guard = signing.ReplayGuard(10.0, floor_us=int(50.0 * 1e6))
+    if last_s is not None:
+        guard.accept("op", int(last_s * 1e6))
+    reason = guard.check("op", round(ts_s * 1e6), now_s)
+    assert (refusal in reason) if refusal else reason == ""
+
+
+@given(
+    skew_s=st.floats(min_value=-9.5, max_value=9.5),
+    gaps_s=st.lists(st.floats(min_value=0.0, max_value=2.0), min_size=1, max_size=20),
+)
+def test_a_skewed_sender_within_the_window_is_always_accepted(
+    skew_s: float, gaps_s: list[float]
+) -> None:
+    """Two hosts whose clocks differ by less than the window: every command a sender
+    signs in order is accepted, whatever the pauses between them (even none at all)."""
+    signer = signing.Signer("op", KEY)
+    guard = signing.ReplayGuard(10.0)
+    now = WALL
+    for gap in gaps_s:
+        now += gap * 0.1
+        ts = signing.parse(signer.sign(KEY_EXPR, PAYLOAD, now + skew_s)).ts_us
+        assert guard.check("op", ts, now) == ""
+        guard.accept("op", ts)
+
+
+@given(st.lists(st.floats(min_value=-5.0, max_value=5.0), min_size=2, max_size=30))
+def test_a_signer_stamps_increase_even_when_its_clock_steps_back(steps: list[float]) -> None:
+    signer = signing.Signer("op", KEY)
+    stamps = [signing.parse(signer.sign(KEY_EXPR, PAYLOAD, WALL + s)).ts_us for s in steps]
+    assert all(b > a for a, b in itertools.pairwise(stamps))
+
+
+def test_a_source_restarting_with_an_older_clock_is_refused_until_it_catches_up() -> None:
+    guard = signing.ReplayGuard(10.0)
+    first = signing.Signer("op", KEY)
+    ts = signing.parse(first.sign(KEY_EXPR, PAYLOAD, WALL)).ts_us
+    guard.accept("op", ts)
+    restarted = signing.Signer("op", KEY)  # a new process: it knows no last stamp
+    behind = signing.parse(restarted.sign(KEY_EXPR, PAYLOAD, WALL - 2.0)).ts_us
+    assert "replayed or out of order" in guard.check("op", behind, WALL + 0.1)
+    later = signing.parse(restarted.sign(KEY_EXPR, PAYLOAD, WALL + 0.5)).ts_us
+    assert guard.check("op", later, WALL + 0.6) == ""
+
+
+def test_key_files(tmp_path: object) -> None:
+    from pathlib import Path
+
+    path = Path(str(tmp_path)) / "sign.key"
+    key = signing.new_key()
+    signing.write_key(path, key)
+    assert path.stat().st_mode & 0o777 == 0o600
+    assert signing.read_key(path) == key
+    path.write_text("abcd\n")
+    with pytest.raises(signing.SignatureError, match="32 bytes"):
+        signing.read_key(path)
+    path.write_text("not hex\n")
+    with pytest.raises(signing.SignatureError, match="hex"):
+        signing.read_key(path)
