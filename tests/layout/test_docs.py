@@ -19,7 +19,14 @@ PAGES = sorted(
 LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 FENCE = re.compile(r"^(```|~~~).*?^\1", re.MULTILINE | re.DOTALL)
 INLINE = re.compile(r"`([^`\n]+)`")
-UAV_CALL = re.compile(r"(?:^|[\s$(;&|])uav((?:\s+[a-z][a-z0-9-]*)+)")
+# a `uav` call: at the start of a line or span (after a prompt, env settings or sudo), or
+# after a shell operator; its words on the same line
+UAV_CALL = re.compile(
+    r"(?:^|[;&|(]|^[ \t]*\$|(?:^|[ \t])(?:sudo|exec|[A-Z_]+=\S*))"
+    r"[ \t]*uav((?:[ \t]+[a-z][a-z0-9-]*)+)",
+    re.MULTILINE,
+)
+COMMENT = re.compile(r"(?:^|[ \t])#.*$", re.MULTILINE)
 
 
 def slug(heading: str) -> str:
@@ -89,7 +96,7 @@ def named_commands(text: str) -> set[tuple[str, ...]]:
     blocks = [m.group(0) for m in FENCE.finditer(text)]
     spans = INLINE.findall(FENCE.sub("", text))
     calls = set()
-    for chunk in blocks + spans:
+    for chunk in [COMMENT.sub("", b) for b in blocks] + spans:
         for m in UAV_CALL.finditer(chunk):
             calls.add(tuple(m.group(1).split()))
     return calls
@@ -116,8 +123,14 @@ def _all_named() -> dict[tuple[str, ...], str]:
 
 
 def test_named_commands_are_found() -> None:
-    text = "Run `uav agent croprow --vehicle 1`.\n```\n$ uav bench latency --agents 4\n```\n"
-    assert named_commands(text) == {("agent", "croprow"), ("bench", "latency")}
+    text = (
+        "Run `uav agent croprow --vehicle 1`, not `the uav fabric`.\n```\n"
+        "$ uav bench latency --agents 4\n# every uav command reads these\n"
+        "useradd --system uav\nsudo git clone x\nUAV_FLEET=a uav ls; uav send 1 arm\n```\n"
+    )
+    assert named_commands(text) == {
+        ("agent", "croprow"), ("bench", "latency"), ("ls",), ("send",)
+    }  # fmt: skip
     assert resolve(("bench", "latency", "x")) == ("bench", "latency")
     assert resolve(("nosuch",)) is None
 
