@@ -22,6 +22,7 @@ restarts forgets the last timestamps; it then refuses anything stamped before it
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import hmac
 import os
@@ -29,6 +30,7 @@ import secrets
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from fabric.errors import FabricError
 
@@ -89,11 +91,26 @@ def write_key(path: str | Path, key: bytes) -> None:
     os.chmod(path, 0o600)
 
 
+@functools.lru_cache(maxsize=256)
+def _pads(key: bytes) -> tuple[Any, Any]:
+    """SHA-256 states after HMAC's inner and outer key blocks: each tag then costs two
+    state copies instead of a fresh HMAC (a third of the time with OpenSSL 3)."""
+    block = key.ljust(64, b"\0")
+    return (hashlib.sha256(bytes(b ^ 0x36 for b in block)),
+            hashlib.sha256(bytes(b ^ 0x5C for b in block)))  # fmt: skip
+
+
 def tag(key: bytes, domain: bytes, fleet: str, key_expr: str, signer: str, ts_us: int,
         payload: bytes) -> bytes:  # fmt: skip
-    message = b"".join((domain, fleet.encode(), b"\0", key_expr.encode(), b"\0",
-                        ts_us.to_bytes(8, "big"), signer.encode(), b"\0", payload))  # fmt: skip
-    return hmac.digest(key, message, hashlib.sha256)[:TAG_BYTES]
+    """HMAC-SHA256 (RFC 2104) over the signed fields, truncated to ``TAG_BYTES``."""
+    inner, outer = _pads(key)
+    h = inner.copy()
+    h.update(b"".join((domain, fleet.encode(), b"\0", key_expr.encode(), b"\0",
+                       ts_us.to_bytes(8, "big"), signer.encode(), b"\0")))  # fmt: skip
+    h.update(payload)
+    o = outer.copy()
+    o.update(h.digest())
+    return o.digest()[:TAG_BYTES]
 
 
 def attachment(signer: str, ts_us: int, mac: bytes) -> bytes:

@@ -155,3 +155,14 @@ def test_key_files(tmp_path: object) -> None:
     path.write_text("not hex\n")
     with pytest.raises(signing.SignatureError, match="hex"):
         signing.read_key(path)
+
+
+@given(st.binary(min_size=32, max_size=32), st.binary(max_size=300))
+def test_the_tag_is_standard_hmac_sha256(key: bytes, payload: bytes) -> None:
+    import hashlib
+    import hmac
+
+    fields = b"".join((signing.COMMAND, b"default\0", KEY_EXPR.encode(), b"\0",
+                       (7).to_bytes(8, "big"), b"op\0"))  # fmt: skip
+    expected = hmac.digest(key, fields + payload, hashlib.sha256)[: signing.TAG_BYTES]
+    assert signing.tag(key, signing.COMMAND, "default", KEY_EXPR, "op", 7, payload) == expected

@@ -13,6 +13,9 @@ its COMMAND_ACK (setpoints would coalesce). Per agent count, in the same run:
 - *delivered*: publish -> the command in the vehicle agent's callback (the same record),
   to set beside the floor: what the fabric adds before its own work begins;
 - *acked*: publish -> the terminal ``done`` ack received back by the agent;
+- with ``--signed``: *executed* again for commands signed by their source (the vehicle
+  agent checks each signature, timestamp and authority; its acks are signed back), in
+  the same rounds, and what signing adds at p50;
 - with ``--baseline thesis-tcp``: the same messages through the thesis' architecture
   rebuilt (:mod:`vehicles.bench.thesis`) to the same simulated vehicles.
 
@@ -33,7 +36,7 @@ from typing import Any
 from fabric.errors import ConfigError
 from vehicles.bench import host
 from vehicles.bench.child import Child
-from vehicles.bench.rig import Rig, RigSpec, Traces, run_job
+from vehicles.bench.rig import Rig, RigSpec, Traces, run_job, signed_source
 from vehicles.bench.stats import Row, Summary, summarize
 from vehicles.bench.table import render
 
@@ -68,6 +71,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--mode", choices=("router", "peer"), default="router")
     p.add_argument("--rate-hz", type=float, default=30.0, help="messages/s per agent (30)")
     p.add_argument("--baseline", choices=("thesis-tcp",), help="also run the thesis' design")
+    p.add_argument("--signed", action="store_true",
+                   help="also send signed commands, and report what signing adds")  # fmt: skip
     p.add_argument("--rounds", type=int, default=3,
                    help="split the messages into rounds of floor, fabric (and baseline) in "
                    "turn, so that all of them see the same machine (3)")  # fmt: skip
@@ -98,22 +103,27 @@ class Experiment:
             job = {"op": op, "vehicle": self.rig.vehicle_ids[vehicle], "messages": messages,
                    "rate_hz": self.args.rate_hz, "start_at": start_at,
                    "phase": self.rng.uniform(0, period), "tag": tag}  # fmt: skip
+            if op == "signed":
+                job["op"] = "command"
+                job["key"] = self.rig.keys[signed_source(f"agent{i + 1}")].hex()
             if op == "thesis":
                 job["addr"] = list(self.rig.thesis_addrs[vehicle])
             jobs.append(job)
         return run_job(self.probes[:n], jobs, messages * period + 30)
 
     def _traced(
-        self, topic: str, results: list[dict[str, Any]], n: int, field: str = "at"
-    ) -> dict[str, float]:
+        self, topic: str, results: list[dict[str, Any]], n: int, field: str = "at",
+        signed: bool = False,
+    ) -> dict[str, float]:  # fmt: skip
         """Trace time (``at`` or ``received``) minus publish time (ms) per message."""
-        wanted = [(topic, f"agent{i + 1}", ident) for i in range(n) for ident in results[i]["sent"]]
+        names = [signed_source(f"agent{i + 1}") if signed else f"agent{i + 1}" for i in range(n)]
+        wanted = [(topic, names[i], ident) for i in range(n) for ident in results[i]["sent"]]
         self.traces.wait(wanted, 3.0)
         times = self.traces.at if field == "at" else self.traces.received
         out = {}
         for i, result in enumerate(results):
             for ident, sent in result["sent"].items():
-                at = times.get((topic, f"agent{i + 1}", ident))
+                at = times.get((topic, names[i], ident))
                 if at is not None:
                     out[f"{i}/{ident}"] = (at - sent) * 1000.0
         return out
@@ -127,14 +137,24 @@ class Experiment:
         delivered: dict[str, float] = {}
         acked: list[float] = []
         thesis: dict[str, list[float]] = {"executed": [], "acked": []}
+        signed: dict[str, float] = {}
+        signed_delivered: dict[str, float] = {}
         for r in range(rounds):
             count = m // rounds + (1 if r < m % rounds else 0)
             floor |= self._traced("pong", self.phase("floor", n, f"f{n}r{r}", count), n)
-            res = self.phase("command", n, f"c{n}r{r}", count)
-            executed |= self._traced("executed", res, n)
-            delivered |= self._traced("executed", res, n, "received")
-            acked += [(x["acked"][k] - x["sent"][k]) * 1000.0 for x in res for k in x["acked"]
-                      if x["status"].get(k) == "done"]  # fmt: skip
+            # unsigned and signed commands take turns going first, so neither always
+            # follows the other's leftovers
+            for op in ("command", "signed")[:: 1 if r % 2 == 0 else -1]:
+                if op == "signed" and self.args.signed:
+                    res = self.phase("signed", n, f"s{n}r{r}", count)
+                    signed |= self._traced("executed", res, n, signed=True)
+                    signed_delivered |= self._traced("executed", res, n, "received", signed=True)
+                elif op == "command":
+                    res = self.phase("command", n, f"c{n}r{r}", count)
+                    executed |= self._traced("executed", res, n)
+                    delivered |= self._traced("executed", res, n, "received")
+                    acked += [(x["acked"][k] - x["sent"][k]) * 1000.0 for x in res
+                              for k in x["acked"] if x["status"].get(k) == "done"]  # fmt: skip
             if self.args.baseline:
                 res = self.phase("thesis", n, f"t{n}r{r}", count)
                 for name in thesis:
@@ -146,12 +166,18 @@ class Experiment:
                   n * m - len(floor))  # fmt: skip
         if self.args.baseline:
             row.thesis = {name: summarize(values) for name, values in thesis.items()}
+        if self.args.signed:
+            row.signed = summarize(signed.values())
+            row.signed_delivered = summarize(signed_delivered.values())
+            row.lost += n * m - len(signed)
         return row
 
     def warm_up(self) -> None:
         n = len(self.probes)
         self.phase("floor", n, "wf", 5)
         self.phase("command", n, "wc", 5)
+        if self.args.signed:
+            self.phase("signed", n, "ws", 5)
         if self.args.baseline:
             self.phase("thesis", n, "wt", 5)
 
@@ -176,13 +202,23 @@ def tables(rows: list[Row], args: argparse.Namespace) -> str:
                  *_triple(r.thesis["acked"])] for r in rows]  # fmt: skip
         out += ["", f"baseline thesis-tcp, same run; thesis (Raspberry Pi 3) mean "
                 f"{THESIS_MEAN_MS} ms", render(headers, body)]  # fmt: skip
+    if args.signed:
+        headers = ["agents", "unsigned executed p50", "mean", "p99", "signed executed p50",
+                   "mean", "p99", "added p50 us", "delivered p50: unsigned", "signed"]  # fmt: skip
+        body = [[r.agents, *_triple(r.executed), *_triple(r.signed),
+                 round(r.signing_added_us, 1), r.delivered.p50,
+                 r.signed_delivered.p50 if r.signed_delivered else None]
+                for r in rows if r.signed]  # fmt: skip
+        out += ["", "signed commands, same run (HMAC-SHA256 checked by the vehicle agent, "
+                "acks signed back)", render(headers, body)]  # fmt: skip
     return "\n".join(out)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.messages < 1 or args.vehicles < 1 or args.rate_hz <= 0:
         raise ConfigError("--messages, --vehicles and --rate-hz must be positive")
-    spec = RigSpec(mode=args.mode, vehicles=args.vehicles, thesis=bool(args.baseline))
+    spec = RigSpec(mode=args.mode, vehicles=args.vehicles, thesis=bool(args.baseline),
+                   signed=max(args.agents) if args.signed else 0)  # fmt: skip
     rows: list[Row] = []
     with Rig(spec) as rig:
         print(f"starting {args.mode} rig: {args.vehicles} vehicle(s)", file=sys.stderr)

@@ -29,7 +29,7 @@ from typing import Any
 
 import msgspec
 
-from fabric import keys, messages
+from fabric import keys, messages, signing
 from fabric.client import AckTimeoutError, Client, CommandHandle
 from fabric.messages import Ack
 from fabric.session import Profile, open_session
@@ -69,6 +69,7 @@ class Probe:
         self.name = name
         self.session = session
         self.client = Client(session, source=name)
+        self._signed: Client | None = None
 
     def floor(self, job: dict[str, Any]) -> dict[str, Any]:
         key = keys.data(job["vehicle"], "bench", "ping")
@@ -80,7 +81,16 @@ class Probe:
             self.session.put(key, messages.encode({"id": ident, "source": self.name}))
         return {"sent": sent}
 
+    def _signing_client(self, key_hex: str) -> Client:
+        """A second client that signs, under its own source name (the vehicle trusts it)."""
+        if self._signed is None:
+            name = f"{self.name}-signed"
+            signer = signing.Signer(name, bytes.fromhex(key_hex))
+            self._signed = Client(self.session, source=name, signer=signer)
+        return self._signed
+
     def command(self, job: dict[str, Any]) -> dict[str, Any]:
+        client = self._signing_client(job["key"]) if job.get("key") else self.client
         sent: dict[str, float] = {}
         acked: dict[str, float] = {}
         status: dict[str, str] = {}
@@ -94,7 +104,7 @@ class Probe:
             ident = f"{job['tag']}-{i}"
             pace(due)
             sent[ident] = time.time()
-            handle = self.client.send(job["vehicle"], "set_servo", servo_args(i), id=ident)
+            handle = client.send(job["vehicle"], "set_servo", servo_args(i), id=ident)
             handle.add_done_callback(on_done)
             handles.append(handle)
         settle(handles)
@@ -164,6 +174,8 @@ def serve(name: str, profile: Profile) -> None:
             result = getattr(probe, job["op"])(job)
             print("result " + msgspec.json.encode(result).decode(), flush=True)
         probe.client.close()
+        if probe._signed is not None:
+            probe._signed.close()
 
 
 def main(argv: list[str]) -> int:

@@ -11,16 +11,18 @@ from __future__ import annotations
 
 import re
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import msgspec
 import zenoh
 
-from fabric import keys
+from fabric import keys, signing
 from fabric.client import Client
 from fabric.messages import Status, Telemetry
 from fabric.session import Profile, free_port, open_session
@@ -40,6 +42,7 @@ class RigSpec:
     speedup: float = 1.0
     thesis: bool = False  # start a thesis-tcp baseline server per vehicle
     trace: bool = True  # vehicle agents with --trace-executed (off: nothing but the agent)
+    signed: int = 0  # trust this many signing probes (agent1-signed...), beside unsigned ones
 
 
 class Traces:
@@ -81,6 +84,11 @@ class Traces:
             sub.undeclare()
 
 
+def signed_source(name: str) -> str:
+    """The source a probe signs as (its unsigned one is ``name``)."""
+    return f"{name}-signed"
+
+
 class Rig:
     def __init__(self, spec: RigSpec) -> None:
         self.spec = spec
@@ -91,6 +99,8 @@ class Rig:
         self.endpoints: list[str] = []  # what probes connect to
         self.session: zenoh.Session | None = None
         self.traces: Traces | None = None
+        self.keys: dict[str, bytes] = {}  # signing source -> its secret
+        self._dir: tempfile.TemporaryDirectory[str] | None = None
 
     def _spawn(self, argv: list[str], name: str, *, stdin: bool = False) -> Child:
         child = Child(argv, stdin=stdin, name=name)
@@ -128,11 +138,25 @@ class Rig:
                 "--no-multicast", *session_args]  # fmt: skip
         if self.spec.trace:
             argv.append("--trace-executed")
+        if self.spec.signed:
+            argv += ["--config", self._authority_config()]
         if self.spec.mode == "peer":
             port = free_port()
             argv += ["--mode", "peer", "--listen", tcp(port)]
             self.endpoints.append(tcp(port))
         return self._spawn(argv, f"vehicle {vid}")
+
+    def _authority_config(self) -> str:
+        """A vehicle config trusting ``signed`` signing sources (unsigned ones still go)."""
+        if self._dir is None:
+            self._dir = tempfile.TemporaryDirectory(prefix="uav-bench-")
+            lines = ["[authority]", "anonymous = true"]
+            for i in range(self.spec.signed):
+                name = signed_source(f"agent{i + 1}")
+                self.keys[name] = signing.new_key()
+                lines += [f"[authority.sources.{name}]", f'key = "{self.keys[name].hex()}"']
+            Path(self._dir.name, "vehicle.toml").write_text("\n".join(lines) + "\n")
+        return str(Path(self._dir.name, "vehicle.toml"))
 
     def _start_thesis(self, ports: list[list[str]]) -> None:
         servers = []
@@ -196,6 +220,8 @@ class Rig:
             self.session.close()
         for child in reversed(self.children):
             child.stop()
+        if self._dir is not None:
+            self._dir.cleanup()
 
     def __enter__(self) -> Rig:
         return self

@@ -57,6 +57,15 @@ class Row:
     lost: int = 0  # commands without an executed record or a done ack
     floor_lost: int = 0
     thesis: dict[str, Summary] = field(default_factory=dict)  # executed, acked
+    signed: Summary | None = None  # executed, for signed commands
+    signed_delivered: Summary | None = None
+
+    @property
+    def signing_added_us(self) -> float:
+        """What signing adds to executed at p50 (same run), in microseconds."""
+        if self.signed is None:
+            return float("nan")
+        return (self.signed.p50 - self.executed.p50) * 1000.0
 
     @property
     def ratio(self) -> float:
@@ -72,4 +81,7 @@ class Row:
         }  # fmt: skip
         for name, summary in self.thesis.items():
             out[f"thesis_{name}_ms"] = as_dict(summary)
+        if self.signed is not None:
+            out["signed_executed_ms"] = as_dict(self.signed)
+            out["signing_added_us_p50"] = round(self.signing_added_us, 1)
         return out
