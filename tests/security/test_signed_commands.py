@@ -192,3 +192,32 @@ def test_an_unauthenticated_source_cannot_cancel_the_failsafe_rtl(rig: Rig) -> N
         takeover = pilot.send("1", "move_by", {"right_m": 2}).wait(60)
         assert takeover.status == "done", takeover  # the authenticated ground station can
         assert pilot.send("1", "land").wait(90).status == "done"
+
+
+def test_signing_works_in_peer_mode_without_a_router(tmp_path: Path, rig: Rig) -> None:
+    """The same vehicle config, the agent as a zenoh peer: no router anywhere."""
+    from support import endpoint, free_port
+
+    signing.write_key(tmp_path / "operator.key", OPERATOR_KEY)
+    signing.write_key(tmp_path / "croprow-1.key", VISION_KEY)
+    config = tmp_path / "vehicle-1.toml"
+    config.write_text(CONFIG.replace("{log}", str(tmp_path / "flight.log")).replace(
+        'id = "1"', 'id = "7"'))  # fmt: skip
+    sim = Proc([*UAV, "sim", "--count", "1", "--base-port", "0", "--speedup", "5"])
+    procs = [sim]
+    try:
+        sim.wait_for("^ready")
+        autopilot = re.search(r"tcp:\S+", "\n".join(sim.lines)).group(0)  # type: ignore[union-attr]
+        ep = endpoint(free_port())
+        procs.append(Proc([*UAV, "vehicle", "--config", str(config), "--autopilot", autopilot,
+                           "--listen", ep, "--no-multicast"]))  # fmt: skip
+        procs[1].wait_for("vehicle 7 ready")
+        with open_session(Profile(mode="peer", connect=(ep,), multicast=False)) as zs:
+            operator = rig.client(zs, "operator", OPERATOR_KEY)
+            assert operator.send("7", "get_state").wait(20).status == "done"
+            claimed = rig.client(zs, "operator").send("7", "get_state").wait(20)
+            assert claimed.status == "rejected"
+            assert "reserved" in claimed.detail
+    finally:
+        for proc in reversed(procs):
+            proc.stop()
