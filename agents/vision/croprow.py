@@ -30,11 +30,10 @@ METHODS: tuple[Method, ...] = ("default", "thesis")
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
 DEFAULT_MIN_CONFIDENCE = 0.1
-MAX_ROWS = 12  # rows reported on each side of the tracked centre row
+MAX_ROWS = rowmodel.MAX_ROWS
 SUPPORTED = 0.4  # band coherence at which rows really show (bare soil: 0..0.3; crop: 0.5..0.7)
 _SAMPLE_ROWS = np.arange(0, rowmodel.WORK_HEIGHT, 4, dtype=np.float64)
 _SAMPLE_IDX = _SAMPLE_ROWS.astype(np.intp)
-_QUARTER = len(_SAMPLE_ROWS) // 4
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,10 +41,11 @@ class CropRow:
     """One crop row: ``points`` (N, 2) float64 (x, y) frame pixels, top to bottom, inside the
     frame; ``confidence`` in [0, 1]; ``offset``: its place counted from the tracked centre
     row (0), negative to the left; ``support`` (N,) float64 in [0, 1] or None (not known):
-    how cleanly the rows show at each point's image row (the default method's band
-    coherence around the centre row, shared by its neighbours). Where the rows have not
-    begun or have ended, the periodic model still draws them through bare soil; those
-    points have a low support (below ``SUPPORTED``)."""
+    how cleanly this row shows at each point's image row (the default method's band
+    coherence around the centre row times the row's own presence, ``agents.vision.rowfit``).
+    Where the rows have not begun or have ended, and beside the last real row, the periodic
+    model still draws rows through bare soil; those points have a low support (below
+    ``SUPPORTED``)."""
 
     points: F64
     confidence: float
@@ -134,12 +134,8 @@ def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> R
     if model.confidence < min_confidence:
         return empty
     sx, sy = _scale(frame)
-    centre = model.centre_x[_SAMPLE_IDX]
-    spacing = model.spacing[_SAMPLE_IDX]
-    # Rows visible over a quarter of the height are visible somewhere below that quarter.
-    k_max = min(int(rowmodel.WORK_WIDTH / max(float(spacing[_QUARTER]), 1.0)) + 1, MAX_ROWS)
-    ks = np.arange(-k_max, k_max + 1)
-    xs = (centre[None, :] + ks[:, None] * spacing[None, :] + 0.5) * sx - 0.5
+    ks = model.row_offsets
+    xs = (model.row_x[:, _SAMPLE_IDX] + 0.5) * sx - 0.5
     inside = (xs >= 0.0) & (xs <= w - 1)
     share = inside.mean(axis=1)
     keep = np.flatnonzero(share >= 0.25)
@@ -157,10 +153,10 @@ def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> R
     last = (vis.shape[1] - np.argmax(vis[:, ::-1], axis=1)).tolist()
     conf = (model.confidence * share[keep]).tolist()
     offs = ks[keep].tolist()
-    coherence = model.band_coherence[_SAMPLE_IDX // rowmodel.BAND_ROWS]
-    coherence.setflags(write=False)
+    support = model.row_support[keep][:, _SAMPLE_IDX // rowmodel.BAND_ROWS]
+    support.setflags(write=False)
     rows = tuple(
-        CropRow(pts[i, first[i] : last[i]], conf[i], offs[i], coherence[first[i] : last[i]])
+        CropRow(pts[i, first[i] : last[i]], conf[i], offs[i], support[i, first[i] : last[i]])
         for i in range(len(keep))
     )
     mid = int(np.argmin(np.abs(ys - (h - 1) / 2.0)))

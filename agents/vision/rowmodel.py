@@ -61,7 +61,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from agents.vision import loess
+from agents.vision import loess, rowfit
 from agents.vision import spacing as spacing_model
 
 WORK_WIDTH = 320
@@ -72,12 +72,15 @@ COARSE = 4  # bands per coarse band for the global spacing search
 U_STEP = 1.0 / 16.0  # resampling step in spacings (1/8 aliases plant detail: -0.01 CRDA)
 WIDE_SIGMA = 2.0  # first demodulation window, in spacings (1.5: -0.002 CRDA)
 ROBUST_CENTRE = 1  # robust LOESS passes for the final centre row
+VEG_FLOOR = 0.004  # mean |index| per cell below which a band shows no rows (soil: ~0.0003)
 REFINE_FREQS = tuple(np.linspace(0.7, 1.4, 29).tolist())  # local period search, x 1/d
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 INTP = npt.NDArray[np.intp]
 BAND_CENTRES: F64 = np.arange(N_BANDS, dtype=np.float64) * BAND_ROWS + (BAND_ROWS - 1) / 2.0
 _EXG = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)  # BGR or RGB: R and B weigh alike
+_SUM = np.array([[1.0, 1.0, 1.0]], dtype=np.float32)
+_DARK = np.float32(3.0 * BAND_ROWS * 4.0)  # a black cell's index is 0, not noise / noise
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +94,9 @@ class SpectralParams:
     refinements: int = 1
 
 
+MAX_ROWS = 12  # rows reported on each side of the tracked centre row
+
+
 @dataclass(frozen=True, slots=True)
 class RowModel:
     """Rows at ``x_k(v) = centre_x[v] + k * spacing[v]`` in 320x240 work coordinates.
@@ -99,13 +105,21 @@ class RowModel:
     row; ``spacing`` (240,) float64 >= 1; ``band_coherence`` (60,) float64 in [0, 1], how
     cleanly each 4-row band shows the comb (final demodulation); ``confidence`` in [0, 1]:
     how far the rows' periodicity stands above that of texture, weeds or blobs (0 for
-    those; 0.4-1 for the CRBD fields).
+    those; 0.4-1 for the CRBD fields). ``row_offsets`` (K,) intp: the rows reported around
+    the centre row (0), left negative; ``row_x`` (K, 240) float64: each one's own x per
+    image row, fitted to its plants (``agents.vision.rowfit``), where the periodic model
+    would put it at ``centre_x + k * spacing``; ``row_support`` (K, 60) float64 in [0, 1]:
+    per band, the comb's coherence times the row's own presence (a row the model draws
+    beside the last real one, or over bare soil, has little).
     """
 
     centre_x: F64
     spacing: F64
     band_coherence: F64
     confidence: float
+    row_offsets: INTP
+    row_x: F64
+    row_support: F64
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,12 +178,20 @@ def _divisor(n: int, target: int) -> int:
 
 
 def band_profiles(frame: npt.NDArray[np.uint8]) -> F32:
-    """(60, 320) float32: mean-removed excess green of each 4-row band of the 320x240 view
-    (band sums, not means: the scale does not matter downstream)."""
+    """(60, 320) float32: the mean-removed vegetation index of each 4x1 cell (4 image rows,
+    one column) of the 320x240 view, the cell in [0, 2] before the mean is removed.
+
+    The index is chromatic excess green ``(2G - R - B) / (R + G + B)`` clipped at 0: soil,
+    stones, straw and shadow all count 0, and a plant counts by the share of the cell it
+    covers whatever its brightness (sun, shade, flare, a darker camera). Plain excess green
+    weighs a sunlit leaf several times a shaded one and lets bright soil pull a row's centre
+    (CRDLD development images: mean 0.494 -> 0.505, the same on CRBD)."""
     img = np.ascontiguousarray(_work_image(frame[:, :, :3]))
     sums = img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3).sum(axis=1, dtype=np.uint16)
-    exg = cv2.transform(sums.reshape(N_BANDS, WORK_WIDTH, 3).astype(np.float32), _EXG)
-    prof: F32 = np.asarray(exg, np.float32).reshape(N_BANDS, WORK_WIDTH)
+    cells = sums.reshape(N_BANDS, WORK_WIDTH, 3).astype(np.float32)
+    exg = np.asarray(cv2.transform(cells, _EXG), np.float32).reshape(N_BANDS, WORK_WIDTH)
+    total = np.asarray(cv2.transform(cells, _SUM), np.float32).reshape(N_BANDS, WORK_WIDTH)
+    prof: F32 = np.maximum(exg / (total + _DARK), np.float32(0.0))
     prof -= np.asarray(cv2.reduce(prof, 1, cv2.REDUCE_AVG), np.float32)
     return prof
 
@@ -197,7 +219,7 @@ def _demodulate(prof: F32, centre: F64, spacing: F64, sigma: float) -> tuple[F64
     out = (q @ k.both).astype(np.float64)
     re, im = out[:, 0], out[:, 1]
     mag = np.hypot(re, im)
-    coherence = np.minimum(mag / (_matvec(np.abs(q), k.window) + 1e-9), 1.0)
+    coherence = _coherence(mag, q, k.window)
     # Summing over x, not u, weighs a band by its spacing: wide, near rows are surer.
     return np.arctan2(im, re) * (0.5 / np.pi), mag * spacing, coherence
 
@@ -224,8 +246,17 @@ def _demodulate_rows(prof: F32, centre: F64, spacing: F64) -> tuple[F64, F64, F6
     out = (q @ k.both).astype(np.float64)
     re, im = out[:, 0::2], out[:, 1::2]
     mag = np.hypot(re, im)
-    coherence = np.minimum(mag[:, 1] / (_matvec(np.abs(q), k.window) + 1e-9), 1.0)
+    coherence = _coherence(mag[:, 1], q, k.window)
     return np.arctan2(im, re) * (0.5 / np.pi), mag * spacing[:, None], coherence
+
+
+def _coherence(mag: F64, q: F32, window: F32) -> F64:
+    """Per band, the share of the windowed vegetation that the comb explains, in [0, 1].
+    The vegetation is counted at least ``VEG_FLOOR`` per cell: a band of bare soil has
+    index 0 but for sensor noise, and noise alone can look coherent."""
+    floor = VEG_FLOOR * float(window.sum())
+    out: F64 = np.minimum(mag / (_matvec(np.abs(q), window) + floor), 1.0)
+    return out
 
 
 def _matvec(a: F32, x: F32) -> F32:
@@ -339,9 +370,17 @@ def fit_rows(frame: npt.NDArray[np.uint8], params: SpectralParams | None = None)
         spacing = np.maximum(0.5 * spacing + 0.25 * (rows[2] - rows[0]), 2.0)
         centre = rows[1]
     confidence = (periodicity - 1.0) / 1.5
+    spacing_rows = np.maximum(_to_rows(spacing), 1.0)
+    # Rows visible over a quarter of the height are visible somewhere below that quarter.
+    k_max = min(int(WORK_WIDTH / float(spacing_rows[WORK_HEIGHT // 4])) + 1, MAX_ROWS)
+    ks = np.arange(-k_max, k_max + 1)
+    own, presence = rowfit.refine(prof, centre + WORK_WIDTH / 2.0, spacing, ks, BAND_ROWS)
     return RowModel(
         centre_x=_to_rows(centre) + WORK_WIDTH / 2.0,
-        spacing=np.maximum(_to_rows(spacing), 1.0),
+        spacing=spacing_rows,
         band_coherence=coherence,
         confidence=min(1.0, max(0.0, confidence)),
+        row_offsets=ks,
+        row_x=own @ _interpolation().T,
+        row_support=coherence[None, :] * presence,
     )

@@ -3,10 +3,13 @@ and the robust fit of local spacings (a convex quadratic in v, else a line).
 
 The search scores, for a grid of perspective models ``d(v) = d_bottom (r + (1 - r) v / H)``,
 the harmonic sum ``S(f) + S(2f)/2 - S(f/2)`` of every coarse band's normalised spectrum at
-the model's frequency ``f = 1 / d(v)``: the 2nd harmonic rewards a real comb, the
-sub-harmonic penalty stops a comb from being read as its double; and when the best model's
-half spacing scores at least ``FINER_COMB_SHARE`` of the best, the finer comb wins (rows of
-alternating vigour otherwise read as double spacing). The fit is described at ``fit``.
+the model's frequency ``f = 1 / d(v)``, over the bands where the model's spacing fits at
+least ``MIN_PERIODS`` times across the image (a band with fewer periods cannot measure
+one; the model's line carries the spacing there from the bands that can): the 2nd
+harmonic rewards a real comb, the sub-harmonic penalty stops a comb from being read as its
+double; and when the best model's half spacing scores at least ``FINER_COMB_SHARE`` of the
+best, the finer comb wins (rows of alternating vigour otherwise read as double spacing).
+The fit is described at ``fit``.
 """
 
 from __future__ import annotations
@@ -24,6 +27,10 @@ F32 = npt.NDArray[np.float32]
 INTP = npt.NDArray[np.intp]
 FFT_SIZE = 1024
 FINER_COMB_SHARE = 0.8
+# A band measures a period only if it holds this many of them: with fewer, the windowed
+# spectrum's peak is too broad and leans on the low-frequency texture of soil and light
+# (a forward camera's near rows are 1.5-2 spacings apart across the whole image).
+MIN_PERIODS = 2.5
 N_DBOT = 40
 N_RATIO = 22
 ITERATIONS = 3
@@ -35,6 +42,7 @@ class _Grid:
     dbottom: F64  # (n,) candidate spacing at the bottom
     ratio: F64  # (n,) candidate top/bottom spacing ratio
     flat: INTP  # (15, n) nearest-bin flat indices into the coarse harmonic spectrum
+    measurable: F32  # (15, n) 1 where the model's spacing fits MIN_PERIODS times in the band
     harmonic_idx: INTP  # (3, bins): 2nd harmonic and the two bins around the sub-harmonic
     harmonic_w: F32  # (3, bins): +0.5 (when inside), -0.5, -0.5
 
@@ -56,6 +64,7 @@ def _grid(
         dbottom=db,
         ratio=rr,
         flat=np.ascontiguousarray((pos + np.arange(n_coarse)[None, :] * nbins).T),
+        measurable=np.ascontiguousarray((d <= width / MIN_PERIODS).T.astype(np.float32)),
         harmonic_idx=np.stack([np.minimum(2 * bins, nbins - 1), bins // 2, (bins + 1) // 2]),
         harmonic_w=np.stack(
             [0.5 * (2 * bins < nbins), np.full(nbins, -0.5), np.full(nbins, -0.5)]
@@ -90,7 +99,7 @@ def search(coarse: F32, band_centres: F64, min_spacing: float, max_spacing: floa
     spec = _magnitudes((coarse * tab.hann).astype(np.float32))
     spec /= spec.max(axis=1, keepdims=True) + np.float32(1e-9)
     harm = spec + np.einsum("bkn,kn->bn", spec.take(tab.harmonic_idx, axis=1), tab.harmonic_w)
-    score = harm.ravel().take(tab.flat).sum(axis=0)
+    score = (harm.ravel().take(tab.flat) * tab.measurable).sum(axis=0)
     best = int(np.argmax(score))
     ratio = tab.dbottom / tab.dbottom[best]
     finer = np.where((ratio > 0.4) & (ratio < 0.6), score, -np.inf)
