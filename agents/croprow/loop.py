@@ -157,6 +157,10 @@ def see(
     g = follower.follow(det, cam) if det.found else None
     if g is None:
         return det, None, None
+    if det.confidence < follower.STEER_MIN_CONFIDENCE:
+        # A guess (bare soil, a wall, a blurred frame): the mission gets no row and holds its
+        # line, as it does over a gap, instead of steering on it.
+        return det, g, None
     return det, g, Guidance(g.lateral_offset_m, g.heading_error_deg, det.confidence, g.support)
 
 

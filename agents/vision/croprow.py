@@ -31,7 +31,7 @@ F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
 DEFAULT_MIN_CONFIDENCE = 0.1
 MAX_ROWS = rowmodel.MAX_ROWS
-SUPPORTED = 0.4  # band coherence at which rows really show (bare soil: 0..0.3; crop: 0.5..0.7)
+SUPPORTED = rowmodel.SUPPORTED
 _SAMPLE_ROWS = np.arange(0, rowmodel.WORK_HEIGHT, 4, dtype=np.float64)
 _SAMPLE_IDX = _SAMPLE_ROWS.astype(np.intp)
 
@@ -114,7 +114,7 @@ def detect_rows(
 ) -> RowDetection:
     """Detect crop rows in a (H, W, 3|4) uint8 BGR(A) frame.
 
-    ``min_confidence`` (default method): below this comb coherence the frame has no rows.
+    ``min_confidence`` (default method): below this confidence the frame has no rows.
     """
     f = check_frame(frame)
     if method == "default":

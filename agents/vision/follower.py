@@ -65,16 +65,17 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from agents.vision.croprow import CropRow, RowDetection
+from agents.vision.croprow import DEFAULT_MIN_CONFIDENCE, CropRow, RowDetection
 
 F64 = npt.NDArray[np.float64]
 Projection = Literal["pinhole", "thesis"]
 MIN_FIT_POINTS = 4  # supported points a ground line is fitted to (else all points)
 # The follower asks the detector for every comb, however weak (``detect_rows(...,
-# min_confidence=DETECT_MIN_CONFIDENCE)``), and judges a row by its support instead: an
-# edge row has a neighbour on one side only, and at 0.9 m spacing its comb confidence
-# falls to 0-0.2 for metres while its support stays >= 0.9; bare soil's support is < 0.3.
+# min_confidence=DETECT_MIN_CONFIDENCE)``), so that viewers see it, and judges a row by its
+# support; the crop-row loop steers only on frames of at least ``STEER_MIN_CONFIDENCE``
+# (the detector's own threshold: frames without crop rows fall below it in >= 95 %).
 DETECT_MIN_CONFIDENCE = 0.0
+STEER_MIN_CONFIDENCE = DEFAULT_MIN_CONFIDENCE
 
 
 @dataclass(frozen=True, slots=True)

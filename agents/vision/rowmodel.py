@@ -47,9 +47,17 @@ images 0.838, 40 % darker 0.841, 4x upscaled 0.842.
 Ambiguities decided here: rows are expected within about +-60 degrees of the image's
 vertical (the vehicle flies along them) with a spacing at the bottom of the work image of
 12..240 px; row k lies exactly at ``c + k d`` (equal spacing), so rows far from the centre
-inherit any error of ``d``. Confidence measures periodicity: how far the comb's spectral
-peak stands above the spectrum at 0.7 and 1.4 times its frequency (0 for noise, texture or
-scattered blobs; 0.4..1 for most CRBD fields, down to 0.03 for sparse seedlings).
+inherit any error of ``d`` (each reported row is then fitted on its own,
+``agents.vision.rowfit``).
+
+Confidence is how much of the image the rows really show in: the mean share of the image
+height over which the three best-shown rows have their own support (``SUPPORTED``),
+mapped so that 0.2 of the height is 0 and 0.8 is 1. Periodicity alone (how far the comb's
+spectral peak stands above its surroundings) said nothing on a forward camera, where the
+near rows are 1.5-2 spacings apart across the image: below 0.1 on 79 % of CRDLD's images,
+rows or not. Measured (``/work`` notes in docs/vision.md): crop frames 0.3-1 (CRDLD
+median 0.2, CRBD 0.8), frames without rows (black, bare soil, tarmac, sky, a wall, a lawn,
+noise, NoIR photos, defocused fields) below 0.1 in 97 %.
 """
 
 from __future__ import annotations
@@ -95,6 +103,9 @@ class SpectralParams:
 
 
 MAX_ROWS = 12  # rows reported on each side of the tracked centre row
+SUPPORTED = 0.4  # support at which a row really shows (bare soil: 0..0.3; crop: 0.5..0.7)
+CONFIDENCE_ROWS = 3  # the best-shown rows the confidence looks at
+CONFIDENCE_FLOOR = 0.2  # share of the height that counts as nothing (0.8 counts as all)
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,19 +115,23 @@ class RowModel:
     ``centre_x`` (240,) float64: x of the row tracked nearest the image centre, per image
     row; ``spacing`` (240,) float64 >= 1; ``band_coherence`` (60,) float64 in [0, 1], how
     cleanly each 4-row band shows the comb (final demodulation); ``confidence`` in [0, 1]:
-    how far the rows' periodicity stands above that of texture, weeds or blobs (0 for
-    those; 0.4-1 for the CRBD fields). ``row_offsets`` (K,) intp: the rows reported around
-    the centre row (0), left negative; ``row_x`` (K, 240) float64: each one's own x per
-    image row, fitted to its plants (``agents.vision.rowfit``), where the periodic model
-    would put it at ``centre_x + k * spacing``; ``row_support`` (K, 60) float64 in [0, 1]:
-    per band, the comb's coherence times the row's own presence (a row the model draws
-    beside the last real one, or over bare soil, has little).
+    how much of the image the rows really show in (see the module's notes); ``periodicity``
+    >= 0: how far the comb's spectral peak stands above the spectrum at 0.7 and 1.4 times
+    its frequency (about 1 for texture or blobs, 2-3 for clean nadir rows).
+
+    ``row_offsets`` (K,) intp: the rows reported around the centre row (0), left negative;
+    ``row_x`` (K, 240) float64: each one's own x per image row, fitted to its plants
+    (``agents.vision.rowfit``), where the periodic model would put it at ``centre_x + k *
+    spacing``; ``row_support`` (K, 60) float64 in [0, 1]: per band, the comb's coherence
+    times the row's own presence (a row the model draws beside the last real one, or over
+    bare soil, has little).
     """
 
     centre_x: F64
     spacing: F64
     band_coherence: F64
     confidence: float
+    periodicity: float
     row_offsets: INTP
     row_x: F64
     row_support: F64
@@ -369,18 +384,28 @@ def fit_rows(frame: npt.NDArray[np.uint8], params: SpectralParams | None = None)
         # peak; the two estimates are averaged (CRBD: 0.836 -> 0.842 mean CRDA).
         spacing = np.maximum(0.5 * spacing + 0.25 * (rows[2] - rows[0]), 2.0)
         centre = rows[1]
-    confidence = (periodicity - 1.0) / 1.5
     spacing_rows = np.maximum(_to_rows(spacing), 1.0)
     # Rows visible over a quarter of the height are visible somewhere below that quarter.
     k_max = min(int(WORK_WIDTH / float(spacing_rows[WORK_HEIGHT // 4])) + 1, MAX_ROWS)
     ks = np.arange(-k_max, k_max + 1)
     own, presence = rowfit.refine(prof, centre + WORK_WIDTH / 2.0, spacing, ks, BAND_ROWS)
+    support = coherence[None, :] * presence
     return RowModel(
         centre_x=_to_rows(centre) + WORK_WIDTH / 2.0,
         spacing=spacing_rows,
         band_coherence=coherence,
-        confidence=min(1.0, max(0.0, confidence)),
+        confidence=_confidence(support, own),
+        periodicity=periodicity,
         row_offsets=ks,
         row_x=own @ _interpolation().T,
-        row_support=coherence[None, :] * presence,
+        row_support=support,
     )
+
+
+def _confidence(support: F64, x: F64) -> float:
+    """From the rows' own support (K, 60) and x (K, 60) at the band centres: the mean share
+    of the height where the three best-shown rows show inside the image, 0.2 -> 0, 0.8 -> 1."""
+    inside = (x >= 0.0) & (x <= WORK_WIDTH - 1.0)
+    shares = np.count_nonzero((support >= SUPPORTED) & inside, axis=1) / N_BANDS
+    best = float(np.sort(shares)[-CONFIDENCE_ROWS:].mean()) if len(shares) else 0.0
+    return min(1.0, max(0.0, (best - CONFIDENCE_FLOOR) / (1.0 - 2.0 * CONFIDENCE_FLOOR)))

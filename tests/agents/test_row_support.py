@@ -33,7 +33,8 @@ def view(s: float, row: int, row_right_m: float) -> View:
 
 
 def centre_row(s: float, row: int, row_right_m: float = 0.0) -> croprow.CropRow:
-    det = croprow.detect_rows(renderer().render(view(s, row, row_right_m)).rgb)
+    # every comb, however little of the image it shows in (as the follower asks)
+    det = croprow.detect_rows(renderer().render(view(s, row, row_right_m)).rgb, min_confidence=0.0)
     assert det.centre_row is not None
     return det.centre_row
 
