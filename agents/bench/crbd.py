@@ -4,7 +4,8 @@
   every image ``crop_row_NNN.*``: 240 lines of 3 x values (the centre row and its left and
   right neighbours, left to right) for image rows 0..239 in 320x240 pixel coordinates.
 - ``uav croprow score RESULTS_DIR GT_DIR`` prints the mean and median CRDA and the share
-  of images scoring >= 0.8.
+  of images scoring >= 0.8; ``uav croprow score --dataset crbd DIR`` detects and scores in
+  one go, with more (``agents.bench.score``).
 
 CRDA (Vidovic, Cupec, Hocenski 2016), as defined in the data README: for every image row v
 with ground truth (the last N rows; ``c`` the centre row's x relative to the image centre,
@@ -201,13 +202,11 @@ def _run_crbd(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_score(args: argparse.Namespace) -> int:
-    try:
-        summary = score_folder(Path(args.results), Path(args.gt))
-    except CrbdError as exc:
-        print(f"uav: error: {exc}", file=sys.stderr)
-        return 2
-    if args.verbose_scores:
+def print_summary(results_dir: Path, gt_dir: Path, per_image: bool = False) -> int:
+    """Print the CRDA of a results folder against the ground truth (``uav croprow score
+    RESULTS_DIR GT_DIR``); 0, or raises ``CrbdError``."""
+    summary = score_folder(results_dir, gt_dir)
+    if per_image:
         for name, value in summary.scores.items():
             print(f"{name}\t{value:.4f}")
     print(f"images        {len(summary.scores)}")
@@ -229,9 +228,7 @@ def add_crbd_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPars
 
 
 def add_score_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """``uav croprow score RESULTS_DIR GT_DIR``."""
-    p = subparsers.add_parser("score", help="CRDA of CRBD results against the ground truth")
-    p.add_argument("results", metavar="RESULTS_DIR", help="folder of crop_row_NNN.txt results")
-    p.add_argument("gt", metavar="GT_DIR", help="folder of crop_row_NNN.crp ground truth")
-    p.add_argument("--per-image", dest="verbose_scores", action="store_true", help="list each")
-    p.set_defaults(func=_run_score)
+    """``uav croprow score``: see ``agents.bench.score``."""
+    from agents.bench import score  # noqa: PLC0415 (it imports this module)
+
+    score.add_parser(subparsers)

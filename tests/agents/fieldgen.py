@@ -55,3 +55,67 @@ def render(field: Field, noise: float = 6.0, seed: int = 0) -> npt.NDArray[np.ui
     img = np.asarray(SOIL_BGR) * (1 - plant) + np.asarray(GREEN_BGR) * plant
     img = img + rng.normal(0.0, noise, img.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class GroundField:
+    """Rows on flat ground seen by a pinhole camera ``height_m`` up, tilted ``tilt_deg``
+    forward from nadir (no roll), vertical field of view ``fov_deg``: row k runs along
+    the forward axis turned by ``yaw_deg``, ``offset_m + k * spacing_m`` to the right."""
+
+    width: int = 512
+    height: int = 512
+    tilt_deg: float = 55.0
+    fov_deg: float = 60.0
+    height_m: float = 1.0
+    spacing_m: float = 0.5
+    offset_m: float = 0.1
+    yaw_deg: float = 0.0
+    plant_m: float = 0.12
+
+    def _focal(self) -> float:
+        return (self.height / 2.0) / float(np.tan(np.radians(self.fov_deg) / 2.0))
+
+    def ground(
+        self, u: npt.NDArray[np.float64], v: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+        """Forward and right metres of pixel centres (u, v), and where they are ground."""
+        f, b = self._focal(), np.radians(self.tilt_deg)
+        xn, yn = (u - (self.width - 1) / 2.0) / f, (v - (self.height - 1) / 2.0) / f
+        den = np.cos(b) + yn * np.sin(b)
+        below = den > 1e-3
+        t = self.height_m / np.where(below, den, 1.0)
+        return t * (np.sin(b) - yn * np.cos(b)), t * xn, below
+
+    def across(
+        self, forward: npt.NDArray[np.float64], right: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64]:
+        """Ground distance across the rows, in spacings from row 0."""
+        y = np.radians(self.yaw_deg)
+        return (right * np.cos(y) - forward * np.sin(y) - self.offset_m) / self.spacing_m
+
+    def rows_at(self, y: float) -> npt.NDArray[np.float64]:
+        """x of every row crossing image row ``y`` (inside the frame)."""
+        u = np.arange(self.width, dtype=np.float64)
+        fwd, right, below = self.ground(u, np.full_like(u, y))
+        k = self.across(fwd, right)
+        if not below.all():
+            return np.zeros(0)
+        crossings = np.flatnonzero(np.floor(k[1:]) != np.floor(k[:-1]))
+        out = [u[i] + (np.ceil(k[i]) - k[i]) / (k[i + 1] - k[i]) for i in crossings]
+        return np.asarray(out)
+
+
+def render_ground(field: GroundField, seed: int = 0) -> npt.NDArray[np.uint8]:
+    """(H, W, 3) uint8 BGR: green rows on soil below the horizon, sky above, noise."""
+    rng = np.random.default_rng(seed)
+    v, u = np.mgrid[0 : field.height, 0 : field.width].astype(np.float64)
+    fwd, right, below = field.ground(u, v)
+    k = field.across(fwd, right)
+    dist_m = np.abs(k - np.round(k)) * field.spacing_m
+    plant = (below & (dist_m < field.plant_m / 2.0) & (fwd < 40.0))[..., None]
+    sky = np.array([220.0, 190.0, 160.0])
+    img = np.where(plant, np.asarray(GREEN_BGR), np.asarray(SOIL_BGR))
+    img = np.where(below[..., None], img, sky)
+    img = img + rng.normal(0.0, 6.0, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
