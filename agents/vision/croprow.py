@@ -145,7 +145,7 @@ def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> R
     # One (rows, samples, 2) array; each row's points are a view of its visible run (a row
     # leaving and re-entering the frame keeps the clipped points in between).
     pts = np.empty((len(keep), len(ys), 2))
-    pts[:, :, 0] = np.clip(xs[keep], 0.0, w - 1)
+    pts[:, :, 0] = np.minimum(np.maximum(xs[keep], 0.0), w - 1)
     pts[:, :, 1] = ys
     pts.setflags(write=False)
     vis = inside[keep]

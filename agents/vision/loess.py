@@ -103,6 +103,6 @@ def smooth(lay: LoessLayout, y: F64, w: F64, robust_iterations: int = 1) -> F64:
         if used.size == 0:
             break
         s = 6.0 * float(np.partition(used, used.size // 2)[used.size // 2]) + 1e-9
-        ww = w * np.square(np.clip(1.0 - np.square(res / s), 0.0, None))
+        ww = w * np.square(np.maximum(1.0 - np.square(res / s), 0.0))
         fit = _fit(lay, yy, ww)
     return fit

@@ -77,11 +77,12 @@ WORK_HEIGHT = 240
 BAND_ROWS = 4
 N_BANDS = WORK_HEIGHT // BAND_ROWS
 COARSE = 4  # bands per coarse band for the global spacing search
+KEEP = 0.75  # share of the work resolution the integer area-averaging may leave
 U_STEP = 1.0 / 16.0  # resampling step in spacings (1/8 aliases plant detail: -0.01 CRDA)
 WIDE_SIGMA = 2.0  # first demodulation window, in spacings (1.5: -0.002 CRDA)
 ROBUST_CENTRE = 1  # robust LOESS passes for the final centre row
 VEG_FLOOR = 0.004  # mean |index| per cell below which a band shows no rows (soil: ~0.0003)
-REFINE_FREQS = tuple(np.linspace(0.7, 1.4, 29).tolist())  # local period search, x 1/d
+REFINE_FREQS = tuple(np.linspace(0.7, 1.4, 15).tolist())  # local period search, x 1/d
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 INTP = npt.NDArray[np.intp]
@@ -165,31 +166,33 @@ def _kernel(sigma: float, freqs: tuple[float, ...]) -> _Kernel:
 
 
 def _work_image(img: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
-    """The frame at 320x240: area-averaged down (first by the largest integer factors, which
-    OpenCV's area resize does ~4x faster, then the rest), or bilinearly up."""
+    """The frame at 320x240: area-averaged down by the largest integer factor common to
+    both axes (OpenCV's area resize is fast only for equal integer factors: 512x512 by
+    (1, 2) takes 1.3 ms, by (2, 2) 0.09 ms), then bilinearly the rest (a factor under 2
+    either way; the 4-row bands average what it leaves), or bilinearly up."""
     h, w = img.shape[:2]
     if (h, w) == (WORK_HEIGHT, WORK_WIDTH):
         return img
-    if h * w < WORK_HEIGHT * WORK_WIDTH:
-        return np.asarray(
-            cv2.resize(img, (WORK_WIDTH, WORK_HEIGHT), interpolation=cv2.INTER_LINEAR), np.uint8
-        )
-    fx, fy = _divisor(w, WORK_WIDTH), _divisor(h, WORK_HEIGHT)
-    if fx > 1 or fy > 1:
-        img = np.asarray(
-            cv2.resize(img, (w // fx, h // fy), interpolation=cv2.INTER_AREA), np.uint8
-        )
+    f = _common_divisor(w, h)
+    if f > 1:
+        img = np.asarray(cv2.resize(img, (w // f, h // f), interpolation=cv2.INTER_AREA), np.uint8)
     if img.shape[:2] == (WORK_HEIGHT, WORK_WIDTH):
         return img
     return np.asarray(
-        cv2.resize(img, (WORK_WIDTH, WORK_HEIGHT), interpolation=cv2.INTER_AREA), np.uint8
+        cv2.resize(img, (WORK_WIDTH, WORK_HEIGHT), interpolation=cv2.INTER_LINEAR), np.uint8
     )
 
 
 @cache
-def _divisor(n: int, target: int) -> int:
-    """The largest integer f dividing n with n / f >= target (1 if none)."""
-    return max((f for f in range(1, n // target + 1) if n % f == 0), default=1)
+def _common_divisor(w: int, h: int) -> int:
+    """The largest integer f dividing both w and h that keeps at least ``KEEP`` of the work
+    resolution on each axis (1 if none)."""
+    fits = [
+        f
+        for f in range(2, min(w, h) + 1)
+        if w % f == 0 and h % f == 0 and w / f >= KEEP * WORK_WIDTH and h / f >= KEEP * WORK_HEIGHT
+    ]
+    return max(fits, default=1)
 
 
 def band_profiles(frame: npt.NDArray[np.uint8]) -> F32:
@@ -309,10 +312,10 @@ def _refine_spacing(prof: F32, centre: F64, spacing: F64) -> tuple[F64, float]:
     # threshold (m n k <= 262,144): one thread, as the benchmark promises.
     mag = np.hypot(q @ k.cos, q @ k.sin).astype(np.float64)
     top = np.argmax(mag, axis=1)
-    j = np.clip(top, 1, nf - 2)
+    j = np.minimum(np.maximum(top, 1), nf - 2)  # np.clip costs ~10 us a call
     a, b, c = (mag.take(_flat_rows(nf) + j + o) for o in (-1, 0, 1))
     den = a - 2.0 * b + c
-    shift = np.clip(0.5 * (a - c) / np.where(den < -1e-12, den, -1e-12), -1.0, 1.0)
+    shift = np.minimum(np.maximum(0.5 * (a - c) / np.where(den < -1e-12, den, -1e-12), -1.0), 1.0)
     step = (REFINE_FREQS[-1] - REFINE_FREQS[0]) / (nf - 1)
     local = spacing / (REFINE_FREQS[0] + (j + shift) * step)
     peak = mag.take(_flat_rows(nf) + top)
@@ -388,6 +391,9 @@ def fit_rows(frame: npt.NDArray[np.uint8], params: SpectralParams | None = None)
     # Rows visible over a quarter of the height are visible somewhere below that quarter.
     k_max = min(int(WORK_WIDTH / float(spacing_rows[WORK_HEIGHT // 4])) + 1, MAX_ROWS)
     ks = np.arange(-k_max, k_max + 1)
+    drawn = centre[None, :] + WORK_WIDTH / 2.0 + ks[:, None] * spacing[None, :]
+    seen = ((drawn >= 0.0) & (drawn <= WORK_WIDTH - 1.0)).mean(axis=1) >= 0.2
+    ks = ks[seen | (ks == 0)]  # rows out of view over most of the height are not reported
     own, presence = rowfit.refine(prof, centre + WORK_WIDTH / 2.0, spacing, ks, BAND_ROWS)
     support = coherence[None, :] * presence
     return RowModel(
@@ -407,5 +413,6 @@ def _confidence(support: F64, x: F64) -> float:
     of the height where the three best-shown rows show inside the image, 0.2 -> 0, 0.8 -> 1."""
     inside = (x >= 0.0) & (x <= WORK_WIDTH - 1.0)
     shares = np.count_nonzero((support >= SUPPORTED) & inside, axis=1) / N_BANDS
-    best = float(np.sort(shares)[-CONFIDENCE_ROWS:].mean()) if len(shares) else 0.0
+    top = sorted(shares.tolist())[-CONFIDENCE_ROWS:]
+    best = sum(top) / len(top) if top else 0.0
     return min(1.0, max(0.0, (best - CONFIDENCE_FLOOR) / (1.0 - 2.0 * CONFIDENCE_FLOOR)))

@@ -180,7 +180,7 @@ def _tukey(y: F64, fit: F64, current: F64, base: F64) -> F64:
     """Bisquare weights for the relative residuals of ``fit`` (scale: 4 robust sigmas)."""
     res = np.abs(y - fit) / np.maximum(fit, 1.0)
     s = 1.4826 * _median(res[current > 0]) + 1e-3
-    out: F64 = base * np.square(np.clip(1.0 - np.square(res * (0.25 / s)), 0.0, None))
+    out: F64 = base * np.square(np.maximum(1.0 - np.square(res * (0.25 / s)), 0.0))
     return out
 
 

@@ -20,8 +20,12 @@ def test_made_negatives_show_no_rows(seed: int) -> None:
 
 
 @pytest.mark.skipif(not DATA.is_dir(), reason="shared data absent")
-def test_negatives_from_the_shared_data_show_no_rows() -> None:
+def test_all_negatives_show_no_rows_in_95_percent() -> None:
+    """Made ones and those cut from the shared data together (the hardest: a row of trees
+    at CRDLD's field edge, green vertical stripes)."""
     frames = negatives.from_data(DATA)
     assert len(frames) >= 20
+    for seed in (0, 1, 2):
+        frames.update({f"{k} {seed}": v for k, v in negatives.synthetic(seed).items()})
     found = [name for name, frame in frames.items() if croprow.detect_rows(frame).found]
     assert len(found) <= 0.05 * len(frames), found
