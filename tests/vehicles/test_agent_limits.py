@@ -217,8 +217,8 @@ def test_floods_leave_the_controller_and_telemetry_on_time_and_memory_and_disk_b
     commanding: Operator | None = None
     try:
         with open_session(profile(router)) as zs, open_session(profile(router)) as zf:
-            operator = Client(zs, "operator")
-            token = declare_agent(zs, "operator")
+            operator = Client(zs, "croprow")  # the controlling source
+            token = declare_agent(zs, "croprow")
             assert operator.send("1", "takeoff", {"alt_m": 4}).wait(60).status == "done"
             logger = Client(zf, "logger")  # known to the vehicle before the floods
             assert logger.send("1", "log", {"record": {"start": 1}}).wait(10).status == "done"
