@@ -34,9 +34,9 @@ def model(
 @pytest.mark.parametrize(
     ("m", "breach"),
     [
-        (model(alt=19.9, north=49.9), ""),
-        (model(alt=20.5), "altitude 20.5 m is above the ceiling of 20 m"),
-        (model(north=50.5), "50 m from home is beyond the radius of 50 m"),
+        (model(alt=20.9, north=50.9), ""),  # a target at the limit overshooting a little
+        (model(alt=21.5), "altitude 21.5 m is above the ceiling of 20 m"),
+        (model(north=51.5), "52 m from home is beyond the radius of 50 m"),
         (model(alt=-1.5), "altitude -1.5 m is below the floor of 0 m"),
         (model(alt=-0.5), ""),  # barometer noise
         (model(alt=30.0, mode=CopterMode.RTL), ""),  # RTL is already the fence's action
@@ -55,16 +55,16 @@ def test_what_is_a_breach(m: AutopilotModel, breach: str) -> None:
 
 def test_a_breach_is_reported_once_until_back_inside_or_past_the_backup_fence() -> None:
     fence = Fence(LIMITS)
-    assert "above the ceiling" in fence.check(model(alt=21.0))
-    assert fence.check(model(alt=23.0)) == ""  # the same breach
-    assert fence.check(model(alt=21.0 + BACKUP_M + 1)) == (
-        f"altitude {22.0 + BACKUP_M:.1f} m is above the ceiling of 20 m (and 20 m beyond the "
+    assert "above the ceiling" in fence.check(model(alt=22.0))
+    assert fence.check(model(alt=24.0)) == ""  # the same breach
+    assert fence.check(model(alt=22.0 + BACKUP_M + 1)) == (
+        f"altitude {23.0 + BACKUP_M:.1f} m is above the ceiling of 20 m (and 20 m beyond the "
         "last breach)"
     )
     assert fence.check(model(alt=19.0)) == ""  # back inside: armed again
-    assert "above the ceiling" in fence.check(model(alt=20.1))
+    assert "above the ceiling" in fence.check(model(alt=21.1))
     assert fence.check(model(alt=30.0, landed_state=mav.LandedState.ON_GROUND)) == ""
-    assert "above the ceiling" in fence.check(model(alt=20.1))  # landed: armed again
+    assert "above the ceiling" in fence.check(model(alt=21.1))  # landed: armed again
 
 
 def test_the_first_limit_breached_is_named_when_several_are() -> None:
@@ -101,13 +101,13 @@ def test_a_climbing_velocity_stream_is_stopped_at_the_ceiling_then_rtl() -> None
     pair = fenced()
     track: list[tuple[float, float]] = []
     stream(pair, 12.0, track, north_m_s=7.0, down_m_s=-3.0)
-    assert max(alt for alt, _ in track) < 23.0  # not 100 m up
+    assert max(alt for alt, _ in track) < 24.0  # not 100 m up
     assert max(dist for _, dist in track) < 50.0  # nor 267 m out
     hold = next(a for a in pair.of("vehicle") if a.command == "hold")
     assert pair.terminal(hold.id) is not None
     failed = [a for a in pair.of("croprow") if a.status == "failed"]
     assert failed
-    assert failed[0].detail.startswith("fence breach: altitude 20.")
+    assert failed[0].detail.startswith("fence breach: altitude 21.")
     refused = [a for a in pair.of("croprow") if a.status == "rejected"]
     assert refused  # the rest of the stream: the vehicle holds motion control
     assert all("held by vehicle" in a.detail for a in refused)

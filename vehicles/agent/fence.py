@@ -4,8 +4,9 @@ Theory of operation. The admission checks of :mod:`vehicles.agent.safety` look a
 command's target; a velocity stream, or a position drifting after a command, has none.
 :class:`Fence` therefore watches the position itself, whatever flies the vehicle, the
 way ArduPilot's AC_Fence does: a *breach* is the altitude above ``ceiling_m``, the
-distance from home beyond ``radius_m``, or the altitude below home (``min_alt_m``, less
-a metre of barometer noise). A new breach is reported once (the core brakes, holds, then
+distance from home beyond ``radius_m``, or the altitude below ``min_alt_m``, each by more
+than ``MARGIN_M`` (a target at a limit, which admission allows, overshoots it a little;
+the barometer drifts). A new breach is reported once (the core brakes, holds, then
 returns to launch); it stays breached until the vehicle is back inside that limit. A
 breach re-arms the fence ``BACKUP_M`` beyond where it happened, as ArduPilot's backup
 fence does: a ground station that took over and flies further out meets it again.
@@ -35,7 +36,7 @@ from vehicles.geo import latlon_to_offset
 log = logging.getLogger(__name__)
 
 BACKUP_M = 20.0  # ArduPilot's AC_FENCE_ALT_MAX_BACKUP_DISTANCE and circle backup
-FLOOR_NOISE_M = 1.0  # below home by less than this is barometer noise, not a breach
+MARGIN_M = 1.0  # beyond a limit by less: a target at the limit overshooting, baro noise
 FENCED_MODES = frozenset({mav.CopterMode.GUIDED, mav.CopterMode.AUTO})
 
 
@@ -72,13 +73,12 @@ class Fence:
         """(kind, value, limit, sentence): beyond the limit when ``value > limit``."""
         lim = self.limits
         radius = distance_from_home(m)
-        floor = lim.min_alt_m - FLOOR_NOISE_M
         return [
-            ("ceiling", m.alt_rel_m, lim.ceiling_m,
+            ("ceiling", m.alt_rel_m, lim.ceiling_m + MARGIN_M,
              f"altitude {m.alt_rel_m:.1f} m is above the ceiling of {lim.ceiling_m:g} m"),
-            ("radius", radius, lim.radius_m,
+            ("radius", radius, lim.radius_m + MARGIN_M,
              f"{radius:.0f} m from home is beyond the radius of {lim.radius_m:g} m"),
-            ("floor", -m.alt_rel_m, -floor,
+            ("floor", -m.alt_rel_m, MARGIN_M - lim.min_alt_m,
              f"altitude {m.alt_rel_m:.1f} m is below the floor of {lim.min_alt_m:g} m"),
         ]  # fmt: skip
 
