@@ -4,8 +4,8 @@
   every image ``crop_row_NNN.*``: 240 lines of 3 x values (the centre row and its left and
   right neighbours, left to right) for image rows 0..239 in 320x240 pixel coordinates.
 - ``uav croprow score RESULTS_DIR GT_DIR`` prints the mean and median CRDA and the share
-  of images scoring >= 0.8; ``uav croprow score --dataset crbd DIR`` detects and scores in
-  one go, with more (``agents.bench.score``).
+  of images scoring >= 0.8 (``print_summary``; the command is ``agents.bench.score``'s,
+  whose ``--dataset crbd DIR`` detects and scores in one go, with more).
 
 CRDA (Vidovic, Cupec, Hocenski 2016), as defined in the data README: for every image row v
 with ground truth (the last N rows; ``c`` the centre row's x relative to the image centre,
@@ -225,10 +225,3 @@ def add_crbd_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPars
     p.add_argument("--out", required=True, metavar="DIR", help="folder for crop_row_NNN.txt")
     p.add_argument("--method", default="default", choices=("default", "thesis"))
     p.set_defaults(func=_run_crbd)
-
-
-def add_score_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """``uav croprow score``: see ``agents.bench.score``."""
-    from agents.bench import score  # noqa: PLC0415 (it imports this module)
-
-    score.add_parser(subparsers)

@@ -19,10 +19,21 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
-if TYPE_CHECKING:
-    from agents.bench.score import Result, Sample
+
+class Scored(Protocol):
+    """What a failure table and an overlay need of a scored image."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def path(self) -> Path: ...
+    @property
+    def score(self) -> float: ...
+    @property
+    def confidence(self) -> float: ...
+
 
 GROUPS = ("bare soil", "dense canopy", "hard shadow", "sparse seedlings", "bright light",
           "clear rows")  # fmt: skip
@@ -54,7 +65,7 @@ def group(frame: Any) -> str:
     return "clear rows"
 
 
-def failure_lines(results: Sequence[Result], right: float) -> list[str]:
+def failure_lines(results: Sequence[Scored], right: float) -> list[str]:
     """Per group: images, how many fail (score < ``right``), their share, the mean score."""
     import cv2  # noqa: PLC0415
 
@@ -101,21 +112,18 @@ def draw(frame: Any, truth: Any, det: Any, text: str) -> Any:
 
 
 def write(
-    chosen: Sequence[Result], samples: dict[str, Sample], out_dir: Path,
-    detect: Callable[[Sample], Any],
-) -> list[Path]:  # fmt: skip
-    """One PNG per chosen result, ``NN_<name>.png`` worst first; the paths written."""
+    chosen: Sequence[Scored], out_dir: Path, see: Callable[[Scored], tuple[Any, Any, Any]]
+) -> list[Path]:
+    """One PNG per chosen result, ``NN_<name>.png`` worst first; ``see`` gives a result's
+    frame, ground truth and detection. The paths written."""
     import cv2  # noqa: PLC0415
-
-    from agents.bench.score import load  # noqa: PLC0415
 
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for rank, r in enumerate(chosen):
-        s = samples[r.name]
-        frame = load(s)
+        frame, truth, det = see(r)
         caption = f"{r.name} {group(frame)}: score {r.score:.2f} conf {r.confidence:.2f}"
         path = out_dir / f"{rank:02d}_{r.name}.png"
-        cv2.imwrite(str(path), draw(frame, s.truth, detect(s), caption))
+        cv2.imwrite(str(path), draw(frame, truth, det, caption))
         written.append(path)
     return written

@@ -197,8 +197,14 @@ def run(dataset: str, root: Path, method: str, overlays: Path | None, worst: int
     lines += overlay.failure_lines(results, RIGHT)
     if overlays is not None:
         by_name = {s.name: s for s in items}
+
+        def see(r: overlay.Scored) -> tuple[Any, Any, Any]:
+            s = by_name[r.name]
+            frame = load(s)
+            return frame, s.truth, detect(frame, method)
+
         chosen = sorted(results, key=lambda r: r.score)[:worst]
-        written = overlay.write(chosen, by_name, overlays, lambda s: detect(load(s), method))
+        written = overlay.write(chosen, overlays, see)
         lines += ["", f"wrote {len(written)} overlays of the worst frames to {overlays}"]
     return lines
 

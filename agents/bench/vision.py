@@ -1,6 +1,6 @@
 """``uav bench vision``: frames per second of the vision algorithms, one thread, thesis sizes.
 
-For each of the thesis' nine resolutions it times, on one OpenCV thread
+For each of the thesis' nine resolutions, and CRDLD's 512x512, it times, on one OpenCV thread
 (``cv2.setNumThreads(1)``; numpy's own work here is element-wise or tiny matrix products):
 
 - ``gndvi_mean``: ``agents.vision.ndvi.index_stats(frame, "gndvi")`` (exact per-frame mean);
@@ -8,12 +8,13 @@ For each of the thesis' nine resolutions it times, on one OpenCV thread
 - ``croprow_thesis``: ``agents.vision.croprow.detect_rows(frame, "thesis")`` at full resolution;
 - ``croprow_default``: ``agents.vision.croprow.detect_rows(frame)`` (it works at 320x240 inside).
 
-Inputs are real images scaled to each size: CRBD crop-row images for the crop-row
-detectors, the NoIR samples for GNDVI (from ``../shared/data`` beside the project, or
-``--data``); without them, synthetic fields, and the output says so. Each figure is the
-median over repetitions of the mean time per frame over a batch that cycles through the
-images. ``--quick`` runs a few short repetitions so CI finishes in seconds. The numbers
-are for reading, not for asserting: tests check only that the output parses.
+Inputs are real images scaled to each size: CRBD crop-row images and CRDLD development
+images (a forward camera's view) for the crop-row detectors, the NoIR samples for GNDVI
+(from ``../shared/data`` beside the project, or ``--data``); without them, synthetic
+fields, and the output says so. Each figure is the median over repetitions of the mean
+time per frame over a batch that cycles through the images. ``--quick`` runs a few short
+repetitions so CI finishes in seconds. The numbers are for reading, not for asserting:
+tests check only that the output parses.
 
 Importing this module is cheap: numpy, OpenCV and the algorithms load when it runs.
 """
@@ -37,12 +38,14 @@ RESOLUTIONS: tuple[tuple[int, int], ...] = (
     (1024, 768),
     (800, 600),
     (640, 480),
+    (512, 512),
     (320, 240),
     (160, 120),
     (133, 100),
 )
 ALGORITHMS = ("gndvi_mean", "gndvi_float64_baseline", "croprow_thesis", "croprow_default")
-DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+# agents/bench/vision.py -> the folder beside the repository
+DEFAULT_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 _CRBD_IMAGES = 6
 _NIR_SAMPLES = ("astropi/photo_004.jpg", "infragram/blue-filtered-plant.jpeg")
 
@@ -69,12 +72,15 @@ def _load_images(data_dir: Path) -> tuple[list[Any], list[Any], str]:
     crbd_dir = data_dir / "crbd-train" / "images"
     crbd = sorted(crbd_dir.glob("crop_row_*")) if crbd_dir.is_dir() else []
     picked = crbd[:: max(1, len(crbd) // _CRBD_IMAGES)][:_CRBD_IMAGES]
+    crdld_dir = data_dir / "crdld-dev" / "image"
+    crdld = sorted(crdld_dir.glob("*.jpg")) if crdld_dir.is_dir() else []
+    picked += crdld[:: max(1, len(crdld) // _CRBD_IMAGES)][:_CRBD_IMAGES]
     read = [cv2.imread(str(p), cv2.IMREAD_COLOR) for p in picked]
     rows = [im for im in read if im is not None]
     read = [cv2.imread(str(data_dir / "nir" / s), cv2.IMREAD_COLOR) for s in _NIR_SAMPLES]
     nir = [im for im in read if im is not None]
     if rows and nir:
-        return rows, nir, "real (CRBD, NoIR samples)"
+        return rows, nir, "real (CRBD and CRDLD, NoIR samples)"
     return [_synthetic_field(i) for i in range(3)], [_synthetic_field(7)], "synthetic"
 
 

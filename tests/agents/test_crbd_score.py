@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from fieldgen import DATA, Field, render
 
-from agents.bench import crbd
+from agents.bench import crbd, score
 
 CRBD = DATA / "crbd-train"
 
@@ -85,7 +85,7 @@ def _cli(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="uav croprow")
     sub = parser.add_subparsers(dest="croprow_command", required=True)
     crbd.add_crbd_parser(sub)
-    crbd.add_score_parser(sub)
+    score.add_parser(sub)
     args = parser.parse_args(argv)
     code: int = args.func(args)
     return code

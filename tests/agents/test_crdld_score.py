@@ -79,7 +79,7 @@ def test_polylines_are_read_at_the_scored_rows() -> None:
 def _cli(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="uav croprow")
     sub = parser.add_subparsers(dest="croprow_command", required=True)
-    crbd.add_score_parser(sub)
+    score.add_parser(sub)
     args = parser.parse_args(argv)
     code: int = args.func(args)
     return code
