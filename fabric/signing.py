@@ -110,7 +110,8 @@ def tag(key: bytes, domain: bytes, fleet: str, key_expr: str, signer: str, ts_us
     h.update(payload)
     o = outer.copy()
     o.update(h.digest())
-    return o.digest()[:TAG_BYTES]
+    mac: bytes = o.digest()
+    return mac[:TAG_BYTES]
 
 
 def attachment(signer: str, ts_us: int, mac: bytes) -> bytes:
