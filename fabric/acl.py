@@ -26,6 +26,11 @@ Roles (DESIGN's key table):
 
 Nothing else passes: not telemetry from anyone but its vehicle, not deletes, not the
 admin space ``@/**``.
+
+Fleets. A node of fleet ``f`` sends and receives its keys in the zenoh namespace
+``fleet/f`` (:mod:`fabric.keys`), so that is what the router sees: the rules of an
+authority made with ``uav certs init --fleet f`` carry that prefix (a backbone router's
+``**`` excepted), and its nodes can do nothing in another fleet.
 """
 
 from __future__ import annotations
@@ -131,6 +136,9 @@ def _vehicle(pol: _Policy, vid: str) -> None:
     pol.add(["declare_queryable"], "ingress", keys.state(vid))
     pol.add(["query"], "egress", STATE)
     pol.add(["reply"], "ingress", keys.state(vid))
+    # who else answers for its id (fabric.presence: one vehicle, one agent)
+    pol.add(["query"], "ingress", keys.state(vid))
+    pol.add(["reply"], "egress", keys.state(vid))
     pol.add(["liveliness_token"], "ingress", keys.vehicle_alive(vid))
     _publisher(pol)
     pol.add(["declare_liveliness_subscriber", "liveliness_query"], "ingress", *ALIVE)
@@ -189,9 +197,11 @@ def _subject(node: Node) -> dict[str, Any]:
     return subject
 
 
-def access_control(nodes: Iterable[Node]) -> dict[str, Any]:
+def access_control(nodes: Iterable[Node], fleet: str = keys.DEFAULT_FLEET) -> dict[str, Any]:
     """The ``access_control`` section of a router config: default deny, one subject and
-    one policy per node, one rule per (node, message, flow)."""
+    one policy per node, one rule per (node, message, flow); keys in ``fleet``'s
+    namespace."""
+    namespace = keys.fleet_namespace(fleet)
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
@@ -205,7 +215,10 @@ def access_control(nodes: Iterable[Node]) -> dict[str, Any]:
                     "messages": [message],
                     "flows": [flow],
                     "permission": "allow",
-                    "key_exprs": key_exprs,
+                    "key_exprs": [
+                        f"{namespace}/{k}" if namespace and node.role != "router" else k
+                        for k in key_exprs
+                    ],
                 }
             )
             ids.append(rule_id)
@@ -220,7 +233,9 @@ def access_control(nodes: Iterable[Node]) -> dict[str, Any]:
     }
 
 
-def router_config(nodes: Iterable[Node], listen: Sequence[str], lease_ms: int) -> dict[str, Any]:
+def router_config(
+    nodes: Iterable[Node], listen: Sequence[str], lease_ms: int, fleet: str = keys.DEFAULT_FLEET
+) -> dict[str, Any]:
     """A whole secure router config: TLS only, mutual authentication, the rules above.
 
     It holds no file paths or secrets: ``uav router --credentials DIR`` adds the router's
@@ -243,5 +258,5 @@ def router_config(nodes: Iterable[Node], listen: Sequence[str], lease_ms: int) -
             },
         },
         "adminspace": {"enabled": False},
-        "access_control": access_control(nodes),
+        "access_control": access_control(nodes, fleet),
     }

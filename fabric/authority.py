@@ -91,6 +91,7 @@ def make_node(
 
 class Registry(msgspec.Struct, forbid_unknown_fields=True):
     logins: bool = False  # every node also logs in with user/password
+    fleet: str = keys.DEFAULT_FLEET  # the rules' keys live in this fleet's namespace
     nodes: list[Node] = msgspec.field(default_factory=list)
 
 
@@ -119,10 +120,13 @@ class Authority:
     def nodes(self) -> list[Node]:
         return self.registry().nodes
 
-    def _save(self, nodes: Sequence[Node], logins: bool | None = None) -> None:
+    def _save(
+        self, nodes: Sequence[Node], logins: bool | None = None, fleet: str | None = None
+    ) -> None:
         registry = self.registry()
         ordered = sorted(nodes, key=lambda n: n.name)
-        new = Registry(logins=registry.logins if logins is None else logins, nodes=ordered)
+        new = Registry(logins=registry.logins if logins is None else logins,
+                       fleet=registry.fleet if fleet is None else fleet, nodes=ordered)  # fmt: skip
         (self.dir / REGISTRY).write_bytes(msgspec.json.format(msgspec.json.encode(new)))
 
     def init(
@@ -133,10 +137,13 @@ class Authority:
         days: int = 3650,
         listen: Sequence[str] = DEFAULT_LISTEN,
         logins: bool = False,
+        fleet: str = keys.DEFAULT_FLEET,
     ) -> Node:
-        """A new CA and the router's certificate (for ``sans`` + this host's names)."""
+        """A new CA and the router's certificate (for ``sans`` + this host's names); the
+        rules will be those of ``fleet``."""
+        keys.validate_fleet(fleet)
         certs.make_ca(self.dir, days=days)
-        self._save([], logins=logins)
+        self._save([], logins=logins, fleet=fleet)
         host_names = ["localhost", "127.0.0.1", socket.gethostname()]
         return self.issue(router, "router", sans=[*host_names, *sans], listen=listen)
 
@@ -198,6 +205,7 @@ class Authority:
         header = _HEADER.format(
             registry=self.dir / REGISTRY, config=self.config_path, router=self.node_dir(routers[0])
         )
-        body = json.dumps(acl.router_config(nodes, listen, lease_ms), indent=2)
+        config = acl.router_config(nodes, listen, lease_ms, self.registry().fleet)
+        body = json.dumps(config, indent=2)
         self.config_path.write_text(header + body + "\n")
         return self.config_path

@@ -9,6 +9,7 @@ from typing import Any
 from fabric import acl, certs, credentials
 from fabric.authority import DEFAULT_AGENT_COMMANDS, DEFAULT_LISTEN, Authority
 from fabric.errors import FabricError
+from fabric.keys import DEFAULT_FLEET
 
 ENV_DIR = "UAV_CERTS_DIR"
 
@@ -53,6 +54,12 @@ def _add_init(verbs: Any) -> None:
         help="a name or address clients dial the router by (repeatable)",
     )
     init.add_argument("--days", type=int, default=certs.DEFAULT_CA_DAYS, help="CA lifetime")
+    init.add_argument(
+        "--fleet",
+        default=DEFAULT_FLEET,
+        help="the fleet these nodes run in (their `--fleet`): the rules' keys are in its "
+        f"namespace (default {DEFAULT_FLEET!r}, none)",
+    )
     init.add_argument(
         "--logins",
         action="store_true",
@@ -103,9 +110,8 @@ def run(args: argparse.Namespace) -> int:
     listen = tuple(args.listen or DEFAULT_LISTEN)
     verb = args.certs_command
     if verb == "init":
-        node = authority.init(
-            router=args.router, sans=args.san, days=args.days, listen=listen, logins=args.logins
-        )
+        node = authority.init(router=args.router, sans=args.san, days=args.days, listen=listen,
+                              logins=args.logins, fleet=args.fleet)  # fmt: skip
         print(f"CA: {authority.dir / certs.CA_CERT} (keep {certs.CA_KEY} on this machine only)")
         _report(authority, node)
     elif verb == "issue":

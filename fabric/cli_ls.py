@@ -1,14 +1,20 @@
-"""`uav ls`: the vehicles and agents online (liveliness), once or as they change."""
+"""`uav ls`: the fleet, the vehicles and agents online (liveliness), once or as they change.
+
+Once, it also asks every vehicle agent's state (:func:`fabric.presence.answers`): a vehicle
+id answered by two agents, or whose agent reports a conflict, is listed under
+``conflict``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import signal
+import sys
 import threading
 from typing import Any
 
-from fabric import discovery, session
+from fabric import discovery, presence, session
 
 
 def add_parser(sub: Any) -> None:
@@ -20,20 +26,48 @@ def add_parser(sub: Any) -> None:
     parser.set_defaults(func=run)
 
 
-def _print(vehicles: list[str], agents: list[str], as_json: bool) -> None:
+def conflicts(found: list[presence.Answer]) -> dict[str, str]:
+    """vehicle id -> why it is in conflict: two agents answer for it, or its agent says so."""
+    by_vehicle: dict[str, list[presence.Answer]] = {}
+    for answer in found:
+        by_vehicle.setdefault(answer.vehicle, []).append(answer)
+    out: dict[str, str] = {}
+    for vehicle, answers in sorted(by_vehicle.items()):
+        if len(answers) > 1:
+            who = ", ".join(presence.describe(a.identity) for a in answers)
+            out[vehicle] = f"{len(answers)} vehicle agents answer: {who}"
+        elif answers[0].conflict:
+            out[vehicle] = answers[0].conflict
+    return out
+
+
+def _print(fleet: str, online: tuple[list[str], list[str]], clash: dict[str, str],
+           as_json: bool) -> None:  # fmt: skip
+    vehicles, agents = online
     if as_json:
-        print(json.dumps({"vehicles": vehicles, "agents": agents}), flush=True)
+        listing = {"fleet": fleet, "vehicles": vehicles, "agents": agents, "conflicts": clash}
+        print(json.dumps(listing), flush=True)
         return
+    print(f"fleet:    {fleet}")
     print(f"vehicles: {' '.join(vehicles) or '-'}")
-    print(f"agents:   {' '.join(agents) or '-'}", flush=True)
+    print(f"agents:   {' '.join(agents) or '-'}")
+    for vehicle, why in clash.items():
+        print(f"conflict: vehicle {vehicle}: {why}")
+    sys.stdout.flush()
 
 
 def run(args: argparse.Namespace) -> int:
     profile = session.profile_from_args(args)
     with session.open_session(profile) as zs:
         if not args.watch:
-            _print(*discovery.snapshot(zs, args.timeout), args.json)
+            online = discovery.snapshot(zs, args.timeout)
+            clash = conflicts(presence.answers(zs, timeout_s=args.timeout))
+            _print(profile.fleet, online, clash, args.json)
             return 0
+        if args.json:
+            print(json.dumps({"fleet": profile.fleet}), flush=True)
+        else:
+            print(f"fleet {profile.fleet}", flush=True)
         stop = threading.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())

@@ -48,8 +48,11 @@ def _identify(key: str) -> tuple[str, str] | None:
     return None
 
 
-def snapshot(session: zenoh.Session, timeout_s: float = 1.0) -> tuple[list[str], list[str]]:
-    """(vehicles, agents) online now, sorted, by a liveliness query.
+def snapshot(
+    session: zenoh.Session, timeout_s: float = 1.0, *, vehicle: str = keys.ALL, agents: bool = True
+) -> tuple[list[str], list[str]]:
+    """(vehicles, agents) online now, sorted, by a liveliness query (only ``vehicle``, and
+    no agents unless ``agents``, when told).
 
     A client session that has just connected can answer a liveliness query at once and
     empty, before the router has told it of the tokens it knows (eclipse-zenoh 1.10: about
@@ -58,7 +61,8 @@ def snapshot(session: zenoh.Session, timeout_s: float = 1.0) -> tuple[list[str],
     ``EMPTY_RETRY_S`` apart: a fabric with nothing online answers after ~0.5 s."""
     found: dict[str, set[str]] = {"vehicle": set(), "agent": set()}
     deadline = _clock() + timeout_s
-    for selector in (keys.vehicle_alive(), keys.agent_alive()):
+    selectors = (keys.vehicle_alive(vehicle), *([keys.agent_alive()] if agents else []))
+    for selector in selectors:
         for attempt in range(EMPTY_RETRIES + 1):
             asked = _clock()
             names = _query(session, selector, max(deadline - asked, 0.05))

@@ -16,6 +16,13 @@ and topics also allow ``_`` because command names are snake_case (``set_position
 the DESIGN table says "likewise", and a key segment without ``_`` could not carry them.
 Everything is lowercase on purpose: a router's access-control rule on
 ``uav/*/cmd/arm`` must not be bypassable by publishing ``uav/1/cmd/ARM``.
+
+Fleets. A process in fleet ``<fleet>`` (``--fleet``) opens its session in the zenoh
+namespace ``fleet/<fleet>``: zenoh prefixes every key it sends with it and strips it from
+every key it receives, so the keys above stay the same inside every fleet and two fleets
+never match each other's keys. The fleet ``default`` has no namespace: its keys are the
+bare ones of the table, which any zenoh client in any language reaches. Fleet names
+match ``[a-z0-9][a-z0-9-]{0,31}``, like vehicle ids.
 """
 
 from __future__ import annotations
@@ -28,6 +35,8 @@ from fabric.errors import InvalidKeyError
 
 ROOT = "uav"
 AGENTS_ROOT = "agents"
+FLEET_ROOT = "fleet"
+DEFAULT_FLEET = "default"  # no namespace: the bare keys
 ALL = "*"
 
 TELEMETRY_TOPICS = ("position", "attitude", "velocity", "battery", "gps", "status", "home")
@@ -54,6 +63,17 @@ def validate_name(value: str, what: str = "name") -> str:
             f"invalid {what} {value!r}: expected 1-32 of [a-z0-9_-], starting with [a-z0-9]"
         )
     return value
+
+
+def validate_fleet(value: str) -> str:
+    """Return ``value`` if it is a valid fleet name, else raise."""
+    return validate_id(value, "fleet name")
+
+
+def fleet_namespace(fleet: str) -> str:
+    """The zenoh namespace of ``fleet``: ``fleet/<fleet>``, or "" for the default fleet."""
+    validate_fleet(fleet)
+    return "" if fleet == DEFAULT_FLEET else f"{FLEET_ROOT}/{fleet}"
 
 
 def is_name(value: str) -> bool:

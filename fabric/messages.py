@@ -188,6 +188,7 @@ class Status(Telemetry, kw_only=True):
     last_text: str = ""  # last STATUSTEXT from the autopilot
     controller: str = ""  # the source holding motion control, if any
     rejected: dict[str, int] = {}  # counters of refused input, by reason
+    conflict: str = ""  # another vehicle agent answers for this id in this fleet: who
 
 
 class Home(Telemetry, kw_only=True):
@@ -208,6 +209,15 @@ TELEMETRY_TYPES: dict[str, type[Telemetry]] = {
 }
 
 
+class AgentIdentity(Struct, kw_only=True):
+    """Which vehicle agent answers for a vehicle: where it runs (one per vehicle id)."""
+
+    host: str = ""
+    pid: int = 0
+    zid: str = ""  # its zenoh session id
+    fleet: str = ""
+
+
 class VehicleState(Struct, kw_only=True):
     """The full current state, the answer to a query on ``uav/<id>/state``."""
 
@@ -222,6 +232,7 @@ class VehicleState(Struct, kw_only=True):
     queued: dict[str, int] = {}  # commands waiting, per source
     commands: list[str] = []  # the command names this vehicle agent knows
     updated_s: float = 0.0
+    agent: AgentIdentity = msgspec.field(default_factory=AgentIdentity)
 
 
 # --- camera frames and agent products ----------------------------------------------------

@@ -5,6 +5,7 @@
     [session]                        # every program's default zenoh session
     connect = ["tls/192.168.1.10:7447"]
     credentials = "/etc/uav/certs/vehicle-1"
+    fleet = "field-a"                # every program's fleet (env UAV_FLEET); default "default"
 
     [vehicle]                        # the vehicle agent: `uav vehicle ...`
     config = "/etc/uav/vehicle-1.toml"
@@ -21,13 +22,16 @@
     stop_timeout_s = 10.0            # SIGTERM, then SIGKILL after this
 
 The session reaches each program through the environment every ``uav`` command reads
-(``UAV_CONNECT``, ``UAV_CREDENTIALS``), so any command line works, including ones that
-do not exist yet.
+(``UAV_CONNECT``, ``UAV_CREDENTIALS``, ``UAV_FLEET``), so any command line works,
+including ones that do not exist yet. A program given credentials and no router (no
+``connect`` here, no ``UAV_CONNECT`` around ``uav run``, no ``--connect`` in its command
+line) is refused when the config loads: it would fail closed anyway, restarted for ever.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import tomllib
 from pathlib import Path
@@ -36,7 +40,7 @@ from typing import Annotated
 import msgspec
 from msgspec import Meta, Struct
 
-from fabric import credentials, session
+from fabric import credentials, keys, session
 from fabric.errors import ConfigError
 from fabric.supervisor import Backoff, Program, RestartPolicy
 
@@ -46,6 +50,7 @@ UAV_ARGV = (sys.executable, "-m", "fabric.cli")  # "uav" in a command: this inst
 class SessionSection(Struct, forbid_unknown_fields=True, frozen=True):
     connect: list[str] = []
     credentials: str = ""
+    fleet: str = ""  # "": the environment's UAV_FLEET, else the default fleet
     env: dict[str, str] = {}
 
 
@@ -98,6 +103,8 @@ def load(path: str) -> NodeConfig:
         raise ConfigError(f"{path}: {exc}") from None
     if not config.vehicle and not config.agents:
         raise ConfigError(f"{path}: nothing to run (no [vehicle] and no [[agents]])")
+    if config.session.fleet:
+        keys.validate_fleet(config.session.fleet)
     return config
 
 
@@ -109,6 +116,8 @@ def _env(config: NodeConfig, creds: str, extra: dict[str, str], base: Path) -> d
     env = dict(config.session.env)
     if config.session.connect:
         env[session.ENV_CONNECT] = ",".join(config.session.connect)
+    if config.session.fleet:
+        env[session.ENV_FLEET] = config.session.fleet
     if creds := _resolve(creds or config.session.credentials, base):
         env[credentials.ENV_CREDENTIALS] = creds
     env.update(extra)
@@ -134,4 +143,19 @@ def programs(config: NodeConfig, base: Path) -> list[Program]:
     for agent in config.agents:
         env = _env(config, agent.credentials, agent.env, base)
         out.append(Program(agent.name, command_line(agent.command), agent.restart, env))
+    for prog in out:
+        _refuse_unprotected(prog)
     return out
+
+
+def _refuse_unprotected(prog: Program) -> None:
+    """Fail closed: credentials and nowhere to connect (see :mod:`fabric.session`)."""
+    env = {**os.environ, **prog.env}
+    if not env.get(credentials.ENV_CREDENTIALS) or env.get(session.ENV_CONNECT):
+        return
+    if any(a.split("=", 1)[0] in ("--connect", "--listen") for a in prog.argv):
+        return  # its own endpoints (a --listen: a TLS peer that others dial)
+    raise ConfigError(
+        f"{prog.name} is given credentials but no router: set `connect` in [session] (or "
+        f"{session.ENV_CONNECT}); it would refuse to open an unauthenticated peer session"
+    )

@@ -18,6 +18,16 @@ the single ``--tls-*`` / ``--user`` / ``--password-file`` flags; see
 :mod:`fabric.credentials`) are applied on top of either, so a secure router's file
 (``deploy/router/secure.json5``) holds rules and endpoints but no paths or secrets. With
 a certificate and no ``--listen``, ``uav router`` listens on ``tls/0.0.0.0:7447``.
+
+Fail closed: a process given credentials never opens a session they do not protect. A
+peer without ``--connect`` (env ``UAV_CONNECT``) would fall back to plain TCP on every
+interface with multicast scouting, so a session with credentials and no connect endpoint
+is refused (a peer that others dial says so with an explicit ``--listen``).
+
+Fleets (``--fleet NAME``, env ``UAV_FLEET``; see :mod:`fabric.keys`): every key of the
+session lives in the zenoh namespace ``fleet/NAME``; the fleet ``default`` has none.
+:func:`fleet_of` tells the fleet of a session opened here. A router serves every fleet,
+so ``uav router`` takes no ``--fleet``.
 """
 
 from __future__ import annotations
@@ -32,6 +42,7 @@ from typing import Literal
 import zenoh
 
 from fabric import credentials as creds_mod
+from fabric import keys
 from fabric.credentials import Credentials
 from fabric.errors import ConfigError
 
@@ -40,6 +51,9 @@ DEFAULT_ROUTER_LISTEN = "tcp/0.0.0.0:7447"
 DEFAULT_SECURE_LISTEN = "tls/0.0.0.0:7447"
 DEFAULT_LEASE_MS = 800
 ENV_CONNECT = "UAV_CONNECT"  # comma-separated endpoints, the default of --connect
+ENV_FLEET = "UAV_FLEET"  # the default of --fleet
+DEFAULT_FLEET = keys.DEFAULT_FLEET
+MAX_REMEMBERED_SESSIONS = 1024  # fleet_of's memory (a process opens a handful)
 
 
 @dataclass(frozen=True)
@@ -54,6 +68,12 @@ class Profile:
     lease_ms: int = DEFAULT_LEASE_MS
     extra: dict[str, object] = field(default_factory=dict)  # path -> JSON value
     credentials: Credentials = field(default_factory=Credentials)
+    fleet: str = DEFAULT_FLEET
+
+    @property
+    def namespace(self) -> str:
+        """The zenoh namespace of this profile's fleet ("" for the default fleet)."""
+        return keys.fleet_namespace(self.fleet)
 
     def default_listen(self) -> tuple[str, ...]:
         """Where a router listens when told nothing: TLS when it has a certificate."""
@@ -92,14 +112,42 @@ def make_config(profile: Profile) -> zenoh.Config:
         _insert(conf, path, value)
     for path, value in profile.extra.items():
         _insert(conf, path, value)
+    _apply_fleet(conf, profile)
+    _refuse_unprotected(conf, profile)
     return conf
+
+
+def _apply_fleet(conf: zenoh.Config, profile: Profile) -> None:
+    if json.loads(conf.get_json("namespace")) is not None:
+        raise ConfigError(
+            f"{profile.config_file or 'the zenoh config'} sets a namespace: "
+            "choose the fleet with --fleet (env UAV_FLEET) instead"
+        )
+    if namespace := profile.namespace:
+        _insert(conf, "namespace", namespace)
+
+
+def _refuse_unprotected(conf: zenoh.Config, profile: Profile) -> None:
+    """Credentials and no endpoint: zenoh would open an unauthenticated peer session on
+    plain TCP with multicast (a missing UAV_CONNECT). Refuse it."""
+    if profile.credentials.empty or profile.mode == "router" or profile.listen:
+        return
+    connect = json.loads(conf.get_json("connect/endpoints"))
+    if isinstance(connect, dict):  # zenoh's per-mode form {"peer": [...], ...}
+        connect = connect.get(profile.mode, [])
+    if not connect:
+        raise ConfigError(
+            f"credentials given ({profile.credentials.describe()}) but no router to connect "
+            f"to: set --connect or {ENV_CONNECT} (e.g. tls/ROUTER:7447); refusing to fall "
+            "back to an unauthenticated peer session (plain TCP, multicast)"
+        )
 
 
 def open_session(profile: Profile) -> zenoh.Session:
     """Open a session for ``profile``; a failure is one :class:`ConfigError` line."""
     conf = make_config(profile)
     try:
-        return zenoh.open(conf)
+        opened = zenoh.open(conf)
     except zenoh.ZError as exc:
         where = ", ".join(profile.connect or profile.listen) or "the network"
         hint = ""
@@ -111,6 +159,23 @@ def open_session(profile: Profile) -> zenoh.Session:
         raise ConfigError(
             f"cannot open a zenoh {profile.mode} session on {where}: {exc}{hint}"
         ) from None
+    _remember(opened, profile.fleet)
+    return opened
+
+
+_FLEETS: dict[str, str] = {}  # session zid -> fleet (a zenoh Session takes no attributes)
+
+
+def _remember(opened: zenoh.Session, fleet: str) -> None:
+    while len(_FLEETS) >= MAX_REMEMBERED_SESSIONS:
+        _FLEETS.pop(next(iter(_FLEETS)))
+    _FLEETS[str(opened.zid())] = fleet
+
+
+def fleet_of(opened: zenoh.Session) -> str:
+    """The fleet of a session opened by :func:`open_session` (``default`` for any other:
+    a session opened without a namespace)."""
+    return _FLEETS.get(str(opened.zid()), DEFAULT_FLEET)
 
 
 def add_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
@@ -134,6 +199,13 @@ def add_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> N
         metavar="ENDPOINT",
         help=f"endpoint to listen on{' (default ' + DEFAULT_ROUTER_LISTEN + ')' if router else ''}",
     )
+    if not router:  # a router serves every fleet
+        group.add_argument(
+            "--fleet",
+            metavar="NAME",
+            help=f"this process's fleet: its keys live in zenoh namespace fleet/NAME (env "
+            f"{ENV_FLEET}; default {DEFAULT_FLEET!r}, no namespace, shared by everyone)",
+        )
     group.add_argument("--zenoh-config", metavar="FILE", help="JSON5 zenoh config file")
     group.add_argument(
         "--no-multicast", action="store_true", help="disable multicast scouting (tests)"
@@ -173,6 +245,12 @@ def credentials_from_args(args: argparse.Namespace) -> Credentials:
     )
 
 
+def fleet_from_args(args: argparse.Namespace) -> str | None:
+    """The fleet ``--fleet`` or env ``UAV_FLEET`` names, validated (None: neither)."""
+    fleet = getattr(args, "fleet", None) or os.environ.get(ENV_FLEET) or None
+    return keys.validate_fleet(fleet) if fleet is not None else None
+
+
 def profile_from_args(args: argparse.Namespace, *, router: bool = False) -> Profile:
     connect = tuple(args.connect or [e for e in os.environ.get(ENV_CONNECT, "").split(",") if e])
     mode: Mode = "router" if router else (args.mode or ("client" if connect else "peer"))
@@ -188,6 +266,7 @@ def profile_from_args(args: argparse.Namespace, *, router: bool = False) -> Prof
         config_file=args.zenoh_config,
         lease_ms=args.lease_ms,
         credentials=credentials_from_args(args),
+        fleet=DEFAULT_FLEET if router else fleet_from_args(args) or DEFAULT_FLEET,
     )
 
 

@@ -72,3 +72,19 @@ def test_the_agent_unit_example_env_names_the_agent() -> None:
     )
     assert env["AGENT"] == "croprow"
     assert env["AGENT_ARGS"].split()[:2] == ["--vehicle", "1"]
+
+
+@pytest.mark.parametrize("unit", UNITS, ids=lambda p: p.name)
+def test_units_never_ignore_a_missing_environment_file(unit: Path) -> None:
+    """Fail closed: a unit whose /etc/uav/uav.env is missing does not start, rather than
+    start a vehicle agent without UAV_CONNECT (systemd skips a ``-``-prefixed file)."""
+    files = re.findall(r"^EnvironmentFile=(.*)$", unit.read_text(), re.M)
+    assert not [f for f in files if f.startswith("-")]
+
+
+@pytest.mark.parametrize("unit", ["uav-vehicle@.service", "uav-agent@.service"])
+def test_per_process_units_require_the_session_environment(unit: str) -> None:
+    text = (DEPLOY / "systemd" / unit).read_text()
+    assert "EnvironmentFile=/etc/uav/uav.env" in text.splitlines()
+    env = (DEPLOY / "pi" / "uav.env").read_text()
+    assert re.search(r"^UAV_CONNECT=tls/", env, re.M)

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 from typing import Any
 
-from fabric import session
+from fabric import keys, session
 from fabric.errors import ConfigError
 
 
@@ -27,6 +28,20 @@ def add_parser(sub: Any) -> None:
     parser.set_defaults(func=run)
 
 
+def _fleet(args: argparse.Namespace, configured: str) -> str:
+    """``--fleet`` (or env UAV_FLEET), else the config file's ``fleet``, else ``default``;
+    the flag and the file naming two fleets is refused (which one was meant?)."""
+    given = session.fleet_from_args(args)
+    if configured:
+        keys.validate_fleet(configured)
+    if given and configured and given != configured:
+        raise ConfigError(
+            f"fleet {given!r} (--fleet or {session.ENV_FLEET}) differs from fleet "
+            f"{configured!r} in {args.config}: set one of them"
+        )
+    return given or configured or session.DEFAULT_FLEET
+
+
 def run(args: argparse.Namespace) -> int:
     from vehicles.agent import config as vconfig  # noqa: PLC0415 - keep `uav --help` light
     from vehicles.agent.link import LinkError  # noqa: PLC0415
@@ -41,13 +56,15 @@ def run(args: argparse.Namespace) -> int:
         cfg = vconfig.replace(cfg, plugins=[*cfg.plugins, *args.plugin])
     if not cfg.id:
         raise ConfigError("the vehicle needs an id: --id ID or `id` in --config")
-    with session.open_session(session.profile_from_args(args)) as zs:
+    profile = dataclasses.replace(session.profile_from_args(args), fleet=_fleet(args, cfg.fleet))
+    with session.open_session(profile) as zs:
         try:
             agent = VehicleAgent(zs, cfg, trace=args.trace_executed)
         except LinkError as exc:
             raise ConfigError(str(exc)) from None
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: agent.stop.set())
-        print(f"vehicle {cfg.id} ready: autopilot {cfg.autopilot}", flush=True)
+        print(f"vehicle {cfg.id} ready in fleet {profile.fleet}: autopilot {cfg.autopilot}",
+              flush=True)  # fmt: skip
         agent.run()
     return 0

@@ -53,6 +53,7 @@ class Access(Struct, forbid_unknown_fields=True, frozen=True):
 
 class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     id: str = ""
+    fleet: str = ""  # its fleet (zenoh namespace fleet/<fleet>); "": --fleet, else "default"
     autopilot: str = "tcp:127.0.0.1:5760"
     system_id: Annotated[int, Meta(ge=0, le=255)] = 0  # 0: learn it from the first heartbeat
     safety: Safety = Safety()

@@ -100,6 +100,7 @@ class VehicleCore:
         self._lost_source = ""
         self._setpoint_at: dict[str, float] = {}
         self._model_version = 0  # counts the model's updates: a safety check stays valid
+        self.conflict = ""  # another vehicle agent answers for our id: who (see fabric.presence)
 
     # --- commands ----------------------------------------------------------------------
 
@@ -387,6 +388,13 @@ class VehicleCore:
         if source not in cl.gcs_sources and cl.rtl_after_s > 0:
             self._rtl_at = now + cl.rtl_after_s
 
+    def handle_conflict(self, text: str, now: float) -> list[Effect]:
+        """Another vehicle agent answers for this vehicle (``text`` says who), or no longer
+        (``text`` empty): the status says so at once."""
+        self._now = now
+        self.conflict = text
+        return self._drain()
+
     def handle_agent(self, name: str, online: bool, now: float) -> list[Effect]:
         """Liveliness of ``agents/<name>/alive`` changed."""
         self._now = now
@@ -414,7 +422,8 @@ class VehicleCore:
         m = self.model
         holder = self.executor.holder(now)
         # what a status sample is published early for; the sample itself is built only then
-        key = (m.custom_mode, m.armed, m.link_up, m.landed, holder.source if holder else "")
+        key = (m.custom_mode, m.armed, m.link_up, m.landed, holder.source if holder else "",
+               self.conflict)  # fmt: skip
         if now >= self._next_slow or key != self._last_status:
             period = 1.0 / self.config.rates.slow_hz
             self._next_slow = (
@@ -451,6 +460,7 @@ class VehicleCore:
             mav.MavState._value2member_map_ else str(m.system_status),
             last_text=texts[-1].text if texts else "",
             controller=holder.source if holder else "",
+            conflict=self.conflict,
             rejected=dict(self.rejected) | ({"duplicate": self.executor.duplicates}
                                             if self.executor.duplicates else {}),
         )  # fmt: skip

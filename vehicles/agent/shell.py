@@ -16,6 +16,11 @@ the link with exponential backoff (0.5 s doubling to 5 s), telling the core when
 link) on ``uav/<id>/data/vehicle/executed``, an echo of bench pings (their receive time,
 taken on the same network thread as a command's) on ``.../vehicle/pong``, and a
 per-topic counter attached to every telemetry sample.
+
+One vehicle, one agent (:mod:`fabric.presence`): before it declares anything, the agent
+refuses to start if its id is already online in its fleet; while it runs, the loop asks
+every ``CHECK_S`` seconds whether another agent answers for its id, and the core puts the
+answer on ``status.conflict``.
 """
 
 from __future__ import annotations
@@ -37,10 +42,11 @@ from typing import Any
 import msgspec
 import zenoh
 
-from fabric import keys, messages
+from fabric import keys, messages, presence
 from fabric.discovery import Directory
 from fabric.endpoint import VehicleEndpoint, delivery
-from fabric.messages import AgentStatus, LogRecord, VehicleState
+from fabric.messages import AgentIdentity, AgentStatus, LogRecord, VehicleState
+from fabric.session import fleet_of
 from vehicles import mavlink as mav
 from vehicles.agent import registry
 from vehicles.agent.commands import library
@@ -88,6 +94,13 @@ class VehicleAgent:
         self._retry_at = 0.0
         self._backoff = 0
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
+        fleet = fleet_of(session)
+        presence.check_vacant(session, config.id, fleet)  # before our own token and queryable
+        self.identity = AgentIdentity(host=socket.gethostname(), pid=os.getpid(),
+                                      zid=str(session.zid()), fleet=fleet)  # fmt: skip
+        self.conflicts = presence.ConflictWatch(session, config.id, self.identity.zid,
+                                                self._on_conflict)  # fmt: skip
+        self._next_check = time.monotonic() + presence.CHECK_S
         self.endpoint = VehicleEndpoint(
             session, config.id, self._on_command, self._state, sequence=trace, direct=True
         )
@@ -126,9 +139,16 @@ class VehicleAgent:
                 self._dispatch(self.core.handle_agent(name, online, time.monotonic()))
             self._wake()
 
+    def _on_conflict(self, text: str) -> None:
+        with self.lock:
+            self._dispatch(self.core.handle_conflict(text, time.monotonic()))
+        self._wake()
+
     def _state(self) -> VehicleState:
         with self.lock:
-            return self.core.state(time.monotonic())
+            state = self.core.state(time.monotonic())
+        state.agent = self.identity
+        return state
 
     # --- effects (under the lock) -------------------------------------------------------
 
@@ -194,6 +214,9 @@ class VehicleAgent:
         if self._link_error:
             self._drop_link(self._link_error)
         self._publish()
+        if (now := time.monotonic()) >= self._next_check:
+            self._next_check = now + presence.CHECK_S
+            self.conflicts.ask()
 
     def _drain_wake(self) -> None:
         # one read, no second one to learn it is empty (the outbox is emptied next anyway,
@@ -284,6 +307,7 @@ class VehicleAgent:
             self.session.put(key, messages.encode(notice))
 
     def close(self) -> None:
+        self.conflicts.close()
         if self._echo is not None:
             self._echo.undeclare()
         self.directory.close()
