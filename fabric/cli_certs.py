@@ -113,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
         node = authority.init(router=args.router, sans=args.san, days=args.days, listen=listen,
                               logins=args.logins, fleet=args.fleet)  # fmt: skip
         print(f"CA: {authority.dir / certs.CA_CERT} (keep {certs.CA_KEY} on this machine only)")
+        if args.fleet != DEFAULT_FLEET:
+            print(f"fleet {args.fleet}: run every node with --fleet {args.fleet} (or UAV_FLEET)")
         _report(authority, node)
     elif verb == "issue":
         _report(
