@@ -2,7 +2,8 @@
 
 Once, it also asks every vehicle agent's state (:func:`fabric.presence.answers`): a vehicle
 id answered by two agents, or whose agent reports a conflict, is listed under
-``conflict``.
+``conflict``. ``--watch`` prints the fleet, then each change, conflicts included (from the
+vehicles' ``status``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,11 @@ import sys
 import threading
 from typing import Any
 
-from fabric import discovery, presence, session
+import zenoh
+
+from fabric import discovery, keys, messages, presence, session
+from fabric.errors import FabricError
+from fabric.messages import Status
 
 
 def add_parser(sub: Any) -> None:
@@ -64,21 +69,43 @@ def run(args: argparse.Namespace) -> int:
             clash = conflicts(presence.answers(zs, timeout_s=args.timeout))
             _print(profile.fleet, online, clash, args.json)
             return 0
-        if args.json:
-            print(json.dumps({"fleet": profile.fleet}), flush=True)
-        else:
-            print(f"fleet {profile.fleet}", flush=True)
         stop = threading.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
-
-        def changed(kind: str, name: str, online: bool) -> None:
-            if args.json:
-                print(json.dumps({"kind": kind, "name": name, "online": online}), flush=True)
-            else:
-                print(f"{'+' if online else '-'} {kind} {name}", flush=True)
-
-        directory = discovery.Directory(zs, changed)
-        stop.wait()
-        directory.close()
+        _watch(zs, profile.fleet, args.json, stop)
     return 0
+
+
+def _watch(zs: zenoh.Session, fleet: str, as_json: bool, stop: threading.Event) -> None:
+    """Print the fleet, then every change: online/offline, a conflict starting or ending
+    (from the vehicles' status)."""
+    print(json.dumps({"fleet": fleet}) if as_json else f"fleet {fleet}", flush=True)
+
+    def changed(kind: str, name: str, online: bool) -> None:
+        if as_json:
+            print(json.dumps({"kind": kind, "name": name, "online": online}), flush=True)
+        else:
+            print(f"{'+' if online else '-'} {kind} {name}", flush=True)
+
+    in_conflict: set[str] = set()
+
+    def on_status(sample: zenoh.Sample) -> None:
+        try:
+            vehicle = keys.parse(str(sample.key_expr)).vehicle
+            text = messages.decode(sample.payload.to_bytes(), Status).conflict
+        except FabricError:
+            return
+        if bool(text) == (vehicle in in_conflict):
+            return
+        (in_conflict.add if text else in_conflict.discard)(vehicle)
+        if as_json:
+            print(json.dumps({"kind": "conflict", "name": vehicle, "conflict": text}), flush=True)
+        else:
+            print(f"! vehicle {vehicle} " + (f"conflict: {text}" if text else "conflict ended"),
+                  flush=True)  # fmt: skip
+
+    directory = discovery.Directory(zs, changed)
+    statuses = zs.declare_subscriber(keys.telemetry(keys.ALL, "status"), on_status)
+    stop.wait()
+    statuses.undeclare()
+    directory.close()

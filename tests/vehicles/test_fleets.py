@@ -254,6 +254,10 @@ def test_two_agents_that_meet_anyway_both_report_the_conflict() -> None:
         status = [statuses(s, "1") for s in zs]
         for got in status:  # apart, each is the only one
             assert wait_status(got, lambda s: s.link == "lost").conflict == ""
+        watch = Proc([*UAV, "ls", "--watch", "--connect", nets[0], "--no-multicast",
+                      "--fleet", "field"])  # fmt: skip
+        stack.callback(watch.stop)
+        watch.wait_for(r"^\+ vehicle 1$")
         stack.enter_context(_router("--connect", nets[0], "--connect", nets[1]))
         pids = [a.popen.pid for a in agents]
         for i, got in enumerate(status):
@@ -266,9 +270,11 @@ def test_two_agents_that_meet_anyway_both_report_the_conflict() -> None:
         as_json = run_uav("ls", "--json", "--connect", nets[1], "--no-multicast",
                           "--fleet", "field")  # fmt: skip
         assert set(json.loads(as_json.stdout)["conflicts"]) == {"1"}
+        watch.wait_for(r"^! vehicle 1 conflict: vehicle 1 is also run by host ")
         agents[1].stop()
         assert wait_status(status[0], lambda s: s.conflict == "").link == "lost"
         agents[0].wait_for(r"vehicle 1: the other vehicle agent is gone")
+        watch.wait_for(r"^! vehicle 1 conflict ended$")
 
 
 def _environment(**extra: str) -> dict[str, str]:
