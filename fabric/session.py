@@ -37,12 +37,13 @@ import json
 import os
 import socket
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import zenoh
 
 from fabric import credentials as creds_mod
-from fabric import keys
+from fabric import keys, signing
 from fabric.credentials import Credentials
 from fabric.errors import ConfigError
 
@@ -54,6 +55,7 @@ ENV_CONNECT = "UAV_CONNECT"  # comma-separated endpoints, the default of --conne
 ENV_FLEET = "UAV_FLEET"  # the default of --fleet
 DEFAULT_FLEET = keys.DEFAULT_FLEET
 MAX_REMEMBERED_SESSIONS = 1024  # fleet_of's memory (a process opens a handful)
+ENV_SIGN_KEY = "UAV_SIGN_KEY"  # the default of --sign-key
 
 
 @dataclass(frozen=True)
@@ -230,6 +232,12 @@ def _add_credential_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help=f"file holding the password (or env {creds_mod.ENV_PASSWORD})",
     )
+    group.add_argument(
+        "--sign-key",
+        metavar="FILE",
+        help=f"sign commands with this secret (env {ENV_SIGN_KEY}; default: DIR/sign.key "
+        "of --credentials)",
+    )
 
 
 def credentials_from_args(args: argparse.Namespace) -> Credentials:
@@ -249,6 +257,37 @@ def fleet_from_args(args: argparse.Namespace) -> str | None:
     """The fleet ``--fleet`` or env ``UAV_FLEET`` names, validated (None: neither)."""
     fleet = getattr(args, "fleet", None) or os.environ.get(ENV_FLEET) or None
     return keys.validate_fleet(fleet) if fleet is not None else None
+
+
+def credentials_dir(args: argparse.Namespace) -> Path | None:
+    found = getattr(args, "credentials", None) or os.environ.get(creds_mod.ENV_CREDENTIALS)
+    return Path(found) if found else None
+
+
+def sign_key_path(args: argparse.Namespace) -> Path | None:
+    """The signing secret the flags, the environment or the credentials name (or None)."""
+    given = getattr(args, "sign_key", None) or os.environ.get(ENV_SIGN_KEY)
+    if given:
+        return Path(given)
+    folder = credentials_dir(args)
+    if folder is not None and (folder / creds_mod.SIGN_KEY_FILE).is_file():
+        return folder / creds_mod.SIGN_KEY_FILE
+    return None
+
+
+def signer_from_args(
+    args: argparse.Namespace, source: str, fleet: str | None = None
+) -> signing.Signer | None:
+    """A signer for ``source`` when a signing key is configured, else None (unsigned);
+    it signs for ``fleet``, by default the one ``--fleet`` or ``UAV_FLEET`` names."""
+    path = sign_key_path(args)
+    if path is None:
+        return None
+    try:
+        return signing.Signer(source, signing.read_key(path),
+                              fleet or fleet_from_args(args) or DEFAULT_FLEET)  # fmt: skip
+    except signing.SignatureError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def profile_from_args(args: argparse.Namespace, *, router: bool = False) -> Profile:
