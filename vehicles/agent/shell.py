@@ -74,14 +74,15 @@ def default_log_path(vehicle: str) -> Path:
 
 class VehicleAgent:
     def __init__(self, session: zenoh.Session, config: VehicleConfig, *, trace: bool = False):
+        fleet = fleet_of(session)
+        presence.check_vacant(session, config.id, fleet)  # before our own token and queryable
         registry.load_plugins(config.plugins)
         assert library.MODULES  # the built-in commands are registered
         self.session = session
         self.config = config
         self.endpoint_spec = parse_endpoint(config.autopilot)
         self.trace = trace
-        self.core = VehicleCore(config, time.monotonic(), wall=time.time(),
-                                fleet=fleet_of(session))  # fmt: skip
+        self.core = VehicleCore(config, time.monotonic(), wall=time.time(), fleet=fleet)
         self.lock = threading.Lock()  # the core, the link and the codec's sequence number
         # what the core's calls left to publish, in their order (deque: thread-safe ends)
         self.outbox: deque[Callable[[], None]] = deque()
@@ -95,8 +96,6 @@ class VehicleAgent:
         self._retry_at = 0.0
         self._backoff = 0
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
-        fleet = fleet_of(session)
-        presence.check_vacant(session, config.id, fleet)  # before our own token and queryable
         self.identity = AgentIdentity(host=socket.gethostname(), pid=os.getpid(),
                                       zid=str(session.zid()), fleet=fleet)  # fmt: skip
         self.conflicts = presence.ConflictWatch(session, config.id, self.identity.zid,
