@@ -206,10 +206,11 @@ def band_profiles(frame: npt.NDArray[np.uint8]) -> F32:
     (CRDLD development images: mean 0.494 -> 0.505, the same on CRBD)."""
     img = np.ascontiguousarray(_work_image(frame[:, :, :3]))
     sums = img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3).sum(axis=1, dtype=np.uint16)
-    cells = sums.reshape(N_BANDS, WORK_WIDTH, 3).astype(np.float32)
-    exg = np.asarray(cv2.transform(cells, _EXG), np.float32).reshape(N_BANDS, WORK_WIDTH)
-    total = np.asarray(cv2.transform(cells, _SUM), np.float32).reshape(N_BANDS, WORK_WIDTH)
-    prof: F32 = np.maximum(exg / (total + _DARK), np.float32(0.0))
+    cells = sums.reshape(N_BANDS, WORK_WIDTH, 3)
+    # uint16 in, uint16 out: a negative excess green saturates to 0, which is the clip
+    exg = np.asarray(cv2.transform(cells, _EXG), np.float32)
+    total = np.asarray(cv2.transform(cells, _SUM), np.float32)
+    prof: F32 = exg / (total + _DARK)
     prof -= np.asarray(cv2.reduce(prof, 1, cv2.REDUCE_AVG), np.float32)
     return prof
 
