@@ -10,7 +10,8 @@ One subscription on ``uav/*/ack/<source>`` serves every command the client sends
 handle never misses its ack (the subscription is declared before the first put, on the
 same transport). Callbacks run on zenoh's threads and must return quickly.
 
-With a ``signer`` (``fabric.signing``), every command carries the source's signature and
+With a ``signer`` (``fabric.signing``), every command carries the source's signature (in
+front of its payload) and
 only acks signed with the source's secret count: any other ack on the source's key is
 ignored and counted in ``forged_acks``.
 """
@@ -197,7 +198,7 @@ class Client:
             publisher.put(payload)
         else:
             key = str(publisher.key_expr)
-            publisher.put(payload, attachment=self.signer.sign(key, payload, time.time()))
+            publisher.put(signing.frame(self.signer.sign(key, payload, time.time()), payload))
         return handle
 
     def _publisher(self, vehicle: str, name: str) -> zenoh.Publisher:
@@ -232,8 +233,9 @@ class Client:
                 self._pending[(vehicle, command.id)] = handle
         key = keys.cmd(keys.ALL, messages.canonical_command(name))
         payload = messages.encode(command, self.encoding)
-        signature = self.signer.sign(key, payload, time.time()) if self.signer else None
-        self.session.put(key, payload, congestion_control=BLOCK, attachment=signature)
+        if self.signer is not None:
+            payload = signing.frame(self.signer.sign(key, payload, time.time()), payload)
+        self.session.put(key, payload, congestion_control=BLOCK)
         return FleetHandle(handles)
 
     def _on_ack(self, sample: zenoh.Sample) -> None:

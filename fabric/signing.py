@@ -2,10 +2,17 @@
 
 Theory of operation. Each trusted source holds a 32-byte secret that it shares with the
 vehicles that trust it (MAVLink 2 signing shares one secret per link the same way). A
-signed put carries a zenoh attachment::
+signature is::
 
     b"U1" | timestamp (8 bytes, big-endian, microseconds since the Unix epoch)
           | len(signer) (1 byte) | signer (ASCII) | tag (16 bytes)
+
+A signed command carries it in front of its payload, after the byte ``0xC1`` (which
+msgpack never uses and JSON can't start with, so the vehicle tells a signed command from
+a bare one by its first byte): ``0xC1 | signature | payload``. Carrying it in the payload
+costs nothing; a zenoh attachment costs 10–20 µs more per put with zenoh-python, which
+is as much as everything else signing does. A signature in a put's attachment is
+accepted too (the payload is then the command itself), and acks carry theirs there.
 
 The tag is HMAC-SHA256, truncated to 128 bits, over a domain label (command or ack), the
 fleet's name, the key expression the put was published on, the timestamp, the signer
@@ -41,6 +48,7 @@ COMMAND = b"uav-fabric/command/1\0"
 ACK = b"uav-fabric/ack/1\0"
 DEFAULT_WINDOW_S = 10.0
 MAX_SIGNER = 64
+FRAMED = b"\xc1"  # the first byte of a signed command (never a msgpack or JSON one's)
 _HEAD = len(MAGIC) + 8 + 1
 
 
@@ -100,15 +108,29 @@ def _pads(key: bytes) -> tuple[Any, Any]:
             hashlib.sha256(bytes(b ^ 0x5C for b in block)))  # fmt: skip
 
 
+_PREFIXES: dict[tuple[bytes, bytes, str, str], Any] = {}
+MAX_PREFIXES = 1024
+
+
+def _prefixed(key: bytes, domain: bytes, fleet: str, key_expr: str) -> Any:
+    """The inner state after the fields every command on one key shares (cached)."""
+    found = _PREFIXES.get((key, domain, fleet, key_expr))
+    if found is None:
+        if len(_PREFIXES) >= MAX_PREFIXES:
+            _PREFIXES.clear()
+        found = _pads(key)[0].copy()
+        found.update(b"".join((domain, fleet.encode(), b"\0", key_expr.encode(), b"\0")))
+        _PREFIXES[(key, domain, fleet, key_expr)] = found
+    return found
+
+
 def tag(key: bytes, domain: bytes, fleet: str, key_expr: str, signer: str, ts_us: int,
         payload: bytes) -> bytes:  # fmt: skip
     """HMAC-SHA256 (RFC 2104) over the signed fields, truncated to ``TAG_BYTES``."""
-    inner, outer = _pads(key)
-    h = inner.copy()
-    h.update(b"".join((domain, fleet.encode(), b"\0", key_expr.encode(), b"\0",
-                       ts_us.to_bytes(8, "big"), signer.encode(), b"\0")))  # fmt: skip
+    h = _prefixed(key, domain, fleet, key_expr).copy()
+    h.update(ts_us.to_bytes(8, "big") + signer.encode() + b"\0")
     h.update(payload)
-    o = outer.copy()
+    o = _pads(key)[1].copy()
     o.update(h.digest())
     mac: bytes = o.digest()
     return mac[:TAG_BYTES]
@@ -133,6 +155,19 @@ def parse(data: bytes) -> Signed:
     return Signed(signer, int.from_bytes(data[2:10], "big"), data[_HEAD + n :])
 
 
+def frame(signature: bytes, payload: bytes) -> bytes:
+    """A signed command's bytes: its signature in front of its payload."""
+    return b"".join((FRAMED, signature, payload))
+
+
+def unframe(data: bytes) -> tuple[bytes, bytes]:
+    """(signature, payload) of :func:`frame`'s bytes; :class:`SignatureError` if broken."""
+    if len(data) < 1 + _HEAD + TAG_BYTES or data[1:3] != MAGIC:
+        raise SignatureError("a signed command too short for its signature")
+    end = 1 + _HEAD + data[_HEAD] + TAG_BYTES
+    return data[1:end], data[end:]
+
+
 def verify(key: bytes, domain: bytes, fleet: str, key_expr: str, payload: bytes,
            signed: Signed) -> bool:  # fmt: skip
     expected = tag(key, domain, fleet, key_expr, signed.signer, signed.ts_us, payload)
@@ -146,19 +181,22 @@ class Signer:
         self.source = source
         self.key = key
         self.fleet = fleet
+        name = source.encode()
+        self._head, self._name = MAGIC, len(name).to_bytes(1, "big") + name
         self._last_us = 0
         self._lock = threading.Lock()
 
     def _stamp(self, wall: float) -> int:
         with self._lock:  # strictly increasing, even when the wall clock is not
-            self._last_us = max(int(wall * 1e6), self._last_us + 1)
+            ts = int(wall * 1e6)
+            self._last_us = ts if ts > self._last_us else self._last_us + 1
             return self._last_us
 
     def sign(self, key_expr: str, payload: bytes, wall: float) -> bytes:
-        """The attachment for a command put on ``key_expr``."""
+        """The signature of a command put on ``key_expr``."""
         ts = self._stamp(wall)
-        return attachment(self.source, ts, tag(self.key, COMMAND, self.fleet, key_expr,
-                                               self.source, ts, payload))  # fmt: skip
+        mac = tag(self.key, COMMAND, self.fleet, key_expr, self.source, ts, payload)
+        return b"".join((self._head, ts.to_bytes(8, "big"), self._name, mac))
 
     def ack_is_genuine(self, key_expr: str, payload: bytes, data: bytes | None) -> bool:
         """An ack on ``key_expr`` is signed with this source's key."""

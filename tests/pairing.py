@@ -153,8 +153,9 @@ class Pair:
         wall = WALL0 + self.t
         key_expr = keys.cmd(self.core.vehicle, name)
         signer = self.signers.get(source) if signed else None
-        signature = signer.sign(key_expr, payload, wall) if signer is not None else None
-        self._effects(self.core.handle_command(name, payload, self.t, wall, key_expr, signature))
+        if signer is not None:  # as the client API sends it: the signature in front
+            payload = signing.frame(signer.sign(key_expr, payload, wall), payload)
+        self._effects(self.core.handle_command(name, payload, self.t, wall, key_expr))
         return cid
 
     def statuses(self, cid: str) -> list[str]:

@@ -166,3 +166,18 @@ def test_the_tag_is_standard_hmac_sha256(key: bytes, payload: bytes) -> None:
                        (7).to_bytes(8, "big"), b"op\0"))  # fmt: skip
     expected = hmac.digest(key, fields + payload, hashlib.sha256)[: signing.TAG_BYTES]
     assert signing.tag(key, signing.COMMAND, "default", KEY_EXPR, "op", 7, payload) == expected
+
+
+@given(st.binary(max_size=300))
+def test_a_framed_command_splits_back_into_signature_and_payload(payload: bytes) -> None:
+    signature = signed()
+    data = signing.frame(signature, payload)
+    assert data[:1] == signing.FRAMED
+    assert signing.unframe(data) == (signature, payload)
+
+
+@given(st.binary(max_size=80))
+def test_a_broken_frame_raises_only_its_own_error(tail: bytes) -> None:
+    with contextlib.suppress(signing.SignatureError):
+        sig, _payload = signing.unframe(signing.FRAMED + tail)
+        signing.parse(sig)

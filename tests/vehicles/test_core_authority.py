@@ -183,3 +183,10 @@ def test_an_authenticated_ground_station_takes_over_from_the_failsafe() -> None:
     ack = pair.command("move_by", {"right_m": 2.0}, source="operator", max_s=30.0)
     assert ack.status == "done", ack
     assert pair.sim.ctl.mode == CopterMode.GUIDED
+
+
+def test_a_broken_signed_frame_is_counted_and_dropped() -> None:
+    pair = Pair(config())
+    pair.raw("log", signing.FRAMED + b"U1 garbage")
+    assert pair.core.status().rejected == {"signature": 1}
+    assert pair.acks == []

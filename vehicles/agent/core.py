@@ -133,8 +133,16 @@ class VehicleCore:
         attachment: bytes | None = None,
     ) -> list[Effect]:
         """A payload from ``uav/<id>/cmd/<key_name>`` (published on ``key_expr``: a fleet
-        command's is ``uav/*/cmd/<name>``), with its put's attachment (a signature)."""
+        command's is ``uav/*/cmd/<name>``), signed in front of its payload (or in its
+        put's ``attachment``)."""
         self._now = now
+        if payload[:1] == signing.FRAMED:
+            try:
+                attachment, payload = signing.unframe(payload)
+            except signing.SignatureError as exc:
+                self.rejected["signature"] += 1  # no source to answer: logged and counted
+                log.warning("command on %s dropped: %s", key_name, exc)
+                return self._drain()
         req = self._admit(key_name, payload, now, wall, key_expr, attachment)
         if req is not None:
             self._apply(self.executor.submit(req, now), now)
