@@ -82,7 +82,7 @@ def test_bad_commands_are_rejected_with_a_reason_and_counted(
 @pytest.mark.parametrize(
     ("payload", "counter"),
     [
-        (b"\xc1 not msgpack", "decode"),
+        (b"\xc0 not msgpack", "decode"),  # (0xc1 starts a signed command)
         (b"{not json", "decode"),
         (b"", "decode"),
         (b"[1, 2, 3]", "decode"),
@@ -241,8 +241,8 @@ def test_a_flood_of_invented_sources_is_refused_and_mostly_left_unanswered() -> 
 def test_the_counters_reach_the_status_telemetry() -> None:
     pair = ready()
     pair.raw("barrel_roll", encode(id="1", source="agent"))
-    pair.raw("arm", b"\xc1")
-    pair.raw("arm", b"\xc1")
+    pair.raw("arm", b"\xc0")
+    pair.raw("arm", b"\xc0")
     pair.run(1.1)
     assert pair.status().rejected == {"unknown": 1, "decode": 2}
 
@@ -329,6 +329,18 @@ def test_another_command_under_a_used_id_is_rejected_a_resend_ignored() -> None:
         "id 'g1' of agent was already used for another command (gimbal): ids are unique per source"
     )
     assert pair.core.status().rejected == {"duplicate": 1, "arguments": 1, "reused": 1}
+
+
+def test_another_command_under_the_id_of_a_running_one_is_counted_not_answered() -> None:
+    pair = Pair()
+    arming = pair.send("arm", id="a1")  # takes seconds: the EKF
+    pair.run(0.5)
+    pair.send("get_position", id="a1")
+    assert pair.statuses("a1") == ["queued", "executing"]  # nothing inside its life
+    assert pair.core.status().rejected == {"reused": 1}
+    pair.wait_terminal(arming, 30.0)
+    pair.send("get_position", id="a1")  # now it has ended: answered
+    assert pair.statuses("a1") == ["queued", "executing", "done", "rejected"]
 
 
 def test_a_resent_command_runs_once_and_is_counted_as_duplicate() -> None:

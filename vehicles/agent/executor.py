@@ -19,7 +19,8 @@ order, one command at a time (``Start`` effect, ``executing`` ack), and the shel
   ground), so its vanishing is a controller loss whenever it happens.
 - ``ttl_s``: a command that would start after its deadline is ``expired``, never run.
 - Ids: a (source, id) seen before is ignored when it is the same command again (a
-  re-send never runs twice) and ``rejected`` when it is another command under a used id.
+  re-send never runs twice) and ``rejected`` when it is another command under a used id
+  (once the first has ended: never a terminal ack inside a live command's acks).
 - Limits: a *trusted* source (the vehicle itself, and the authenticated ones the core
   names) has its own queue of ``max_queue`` and its own table of ``remember_ids`` ids.
   Every other source shares one allowance: at most ``max_sources`` of them with commands
@@ -294,6 +295,13 @@ class Executor:
             return None if table is None else table.get(req_id)
         return self._seen_shared.get((source, req_id))
 
+    def live(self, source: str, req_id: str) -> bool:
+        """Whether the command (source, id) is queued or running (its life not over)."""
+        running = self.running.get(source)
+        if running is not None and running.id == req_id:
+            return True
+        return any(r.id == req_id for r in self.queues.get(source, ()))
+
     def familiar(self, source: str) -> bool:
         """Trusted, in control, busy or seen lately: not one of a flood of new names."""
         return (source in self.trusted or source == self.commander or source in self.queues
@@ -340,6 +348,8 @@ class Executor:
             self.duplicates += 1
             return []
         self.refused["reused"] += 1
+        if self.live(req.source, req.id):
+            return []  # an answer now would be a terminal ack inside that command's life
         reason = (f"id {req.id!r} of {req.source} was already used for another command "
                   f"({old[1]}): ids are unique per source")  # fmt: skip
         return [AckOut(req, "rejected", reason)]

@@ -24,6 +24,11 @@ answers stay on time while the other acks catch up. The flight log is a
 link) on ``uav/<id>/data/vehicle/executed``, an echo of bench pings (their receive time,
 taken on the same network thread as a command's) on ``.../vehicle/pong``, and a
 per-topic counter attached to every telemetry sample.
+
+One vehicle, one agent (:mod:`fabric.presence`): before it declares anything, the agent
+refuses to start if its id is already online in its fleet; while it runs, the loop asks
+every ``CHECK_S`` seconds whether another agent answers for its id, and the core puts the
+answer on ``status.conflict``.
 """
 
 from __future__ import annotations
@@ -45,10 +50,11 @@ from typing import Any
 import msgspec
 import zenoh
 
-from fabric import keys, messages
+from fabric import keys, messages, presence
 from fabric.discovery import Directory
 from fabric.endpoint import VehicleEndpoint, delivery
-from fabric.messages import AgentStatus, LogRecord, VehicleState
+from fabric.messages import AgentIdentity, AgentStatus, LogRecord, VehicleState
+from fabric.session import fleet_of
 from vehicles import mavlink as mav
 from vehicles.agent import registry
 from vehicles.agent.commands import library, queries
@@ -79,13 +85,15 @@ def default_log_path(vehicle: str) -> Path:
 
 class VehicleAgent:
     def __init__(self, session: zenoh.Session, config: VehicleConfig, *, trace: bool = False):
+        fleet = fleet_of(session)
+        presence.check_vacant(session, config.id, fleet)  # before our own token and queryable
         registry.load_plugins(config.plugins)
         assert library.MODULES  # the built-in commands are registered
         self.session = session
         self.config = config
         self.endpoint_spec = parse_endpoint(config.autopilot)
         self.trace = trace
-        self.core = VehicleCore(config, time.monotonic(), wall=time.time())
+        self.core = VehicleCore(config, time.monotonic(), wall=time.time(), fleet=fleet)
         self.lock = threading.Lock()  # the core, the link and the codec's sequence number
         # what the core's calls left to publish, in their order (deque: thread-safe ends)
         self.outbox: deque[Callable[[], None]] = deque()
@@ -102,6 +110,11 @@ class VehicleAgent:
         self._backoff = 0
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
         self.flight_log = FlightLog(self.log_path, config.log_max_bytes, config.log_keep)
+        self.identity = AgentIdentity(host=socket.gethostname(), pid=os.getpid(),
+                                      zid=str(session.zid()), fleet=fleet)  # fmt: skip
+        self.conflicts = presence.ConflictWatch(session, config.id, self.identity.zid,
+                                                self._on_conflict)  # fmt: skip
+        self._next_check = time.monotonic() + presence.CHECK_S
         self.endpoint = VehicleEndpoint(
             session, config.id, self._on_command, self._state, sequence=trace, direct=True
         )
@@ -149,9 +162,16 @@ class VehicleAgent:
                 self._dispatch(self.core.handle_agent(name, online, time.monotonic()))
             self._wake()
 
+    def _on_conflict(self, text: str) -> None:
+        with self.lock:
+            self._dispatch(self.core.handle_conflict(text, time.monotonic()))
+        self._wake()
+
     def _state(self) -> VehicleState:
         with self.lock:
-            return self.core.state(time.monotonic())
+            state = self.core.state(time.monotonic())
+        state.agent = self.identity
+        return state
 
     # --- effects (under the lock) -------------------------------------------------------
 
@@ -224,6 +244,9 @@ class VehicleAgent:
         if self._link_error:
             self._drop_link(self._link_error)
         self._publish()
+        if (now := time.monotonic()) >= self._next_check:
+            self._next_check = now + presence.CHECK_S
+            self.conflicts.ask()
 
     def _drain_wake(self) -> None:
         # one read, no second one to learn it is empty (the outbox is emptied next anyway,
@@ -324,6 +347,7 @@ class VehicleAgent:
             self.session.put(key, messages.encode(notice))
 
     def close(self) -> None:
+        self.conflicts.close()
         if self._echo is not None:
             self._echo.undeclare()
         self.directory.close()
