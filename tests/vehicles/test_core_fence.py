@@ -12,6 +12,7 @@ from pairing import Pair
 
 from vehicles import mavlink as mav
 from vehicles.agent.config import ControllerLoss, Safety, VehicleConfig
+from vehicles.agent.core import MavOut, VehicleCore
 from vehicles.agent.fence import BACKUP_M, Fence, FenceParams
 from vehicles.agent.model import AutopilotModel
 from vehicles.mavlink import CopterMode
@@ -187,16 +188,54 @@ def test_the_fence_parameters_are_set_in_order_and_confirmed() -> None:
     assert len(push.due(m, 6.0)) == 4
 
 
+def heartbeat(autopilot: mav.Codec) -> bytes:
+    return autopilot.pack(
+        "HEARTBEAT", type=mav.MAV_TYPE_QUADROTOR, autopilot=mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode=0, custom_mode=CopterMode.GUIDED, system_status=3, mavlink_version=3,
+    )  # fmt: skip
+
+
 def test_an_autopilot_that_does_not_answer_param_set_is_logged_and_left(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    """`uav sim` has no parameters: the push gives up after its tries, and says so."""
+    """An autopilot without parameters (as `uav sim` was): the push gives up after its
+    tries, says so, and the agent goes on."""
     cfg = VehicleConfig(id="1", system_id=1, safety=Safety(autopilot_fence=True))
-    pair = Pair(cfg)
+    core = VehicleCore(cfg, 0.0)
+    autopilot = mav.Codec(1, 1)
+    beat = heartbeat(autopilot)
+    sent: list[object] = []
     with caplog.at_level(logging.WARNING):
-        pair.run(6.0)
-    sets = [m for m in pair.to_autopilot if m.get_type() == "PARAM_SET"]
+        for step in range(120):  # 6 s, a heartbeat every 0.05 s, nothing else answered
+            now = step * 0.05
+            effects = core.handle_mavlink(autopilot.parse(beat), now) + core.tick(now)
+            sent += [e.msg for e in effects if isinstance(e, MavOut)]
+    sets = [m for m in sent if m.get_type() == "PARAM_SET"]  # type: ignore[attr-defined]
     assert len(sets) == 3 * 4  # three tries of the four limits; never FENCE_ENABLE
     assert "the autopilot did not confirm FENCE_TYPE, FENCE_ALT_MAX" in caplog.text
     assert "the vehicle agent's fence still applies" in caplog.text
-    assert pair.command("arm").status == "done"  # the agent goes on
+    assert core.model.link_up
+
+
+def test_the_fence_parameters_are_pushed_to_an_autopilot_that_echoes_them() -> None:
+    limits = Safety(autopilot_fence=True, ceiling_m=40.0, radius_m=80.0)
+    cfg = VehicleConfig(id="1", system_id=1, safety=limits)
+    core = VehicleCore(cfg, 0.0)
+    autopilot = mav.Codec(1, 1)
+    beat = heartbeat(autopilot)
+    echoed: dict[str, float] = {}
+    for step in range(60):
+        now = step * 0.05
+        effects = core.handle_mavlink(autopilot.parse(beat), now) + core.tick(now)
+        for msg in [e.msg for e in effects if isinstance(e, MavOut)]:
+            if msg.get_type() == "PARAM_SET":
+                name = mav.text_of(msg.param_id)
+                echoed[name] = msg.param_value
+                echo = autopilot.pack("PARAM_VALUE", param_id=name.encode(),
+                                      param_value=msg.param_value, param_type=msg.param_type,
+                                      param_count=1, param_index=0)  # fmt: skip
+                core.handle_mavlink(autopilot.parse(echo), now)
+    assert echoed == {"FENCE_TYPE": 3.0, "FENCE_ALT_MAX": 40.0, "FENCE_RADIUS": 80.0,
+                      "FENCE_ACTION": 1.0, "FENCE_ENABLE": 1.0}  # fmt: skip
+    assert core.fence_params is not None
+    assert core.fence_params.done
