@@ -225,7 +225,7 @@ def test_state_query_and_bad_input_counted(router: str) -> None:
     try:
         with open_session(profile(router)) as zs:
             client = Client(zs, "tester")
-            zs.put(keys.cmd("1", "arm"), b"\xc1 not msgpack")  # no source: counted only
+            zs.put(keys.cmd("1", "arm"), b"\xc0 not msgpack")  # no source: counted only
             bad = client.send("1", "takeoff", {"alt_m": "high"}).wait(10)
             assert bad.status == "rejected"
             assert "$.args.alt_m" in bad.detail
