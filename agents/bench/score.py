@@ -182,7 +182,10 @@ def threshold_table(results: Sequence[Result]) -> list[str]:
     return lines
 
 
-def run(dataset: str, root: Path, method: str, overlays: Path | None, worst: int) -> list[str]:
+def run(
+    dataset: str, root: Path, method: str, overlays: Path | None, worst: int,
+    per_image: bool = False,
+) -> list[str]:  # fmt: skip
     """Score a dataset; the report's lines (and the overlay PNGs when asked)."""
     from agents.bench import overlay  # noqa: PLC0415
 
@@ -192,7 +195,9 @@ def run(dataset: str, root: Path, method: str, overlays: Path | None, worst: int
         results.append(score_one(s, method))
         if (i + 1) % 25 == 0:
             print(f"... {i + 1}/{len(items)} images", file=sys.stderr)
-    lines = [f"{dataset} {root} (method {method})", *summary_lines(dataset, results), ""]
+    lines = [f"{r.name}\t{r.score:.4f}\tconfidence {r.confidence:.2f}" for r in results]
+    lines = lines if per_image else []
+    lines += [f"{dataset} {root} (method {method})", *summary_lines(dataset, results), ""]
     lines += ["precision and recall of images scoring >= 0.5:", *threshold_table(results), ""]
     lines += overlay.failure_lines(results, RIGHT)
     if overlays is not None:
@@ -223,7 +228,10 @@ def _run(args: argparse.Namespace) -> int:
             results, gt = Path(args.paths[0]), Path(args.paths[1])
             return crbd.print_summary(results, gt, args.verbose_scores)
         overlays = Path(args.overlays) if args.overlays else None
-        lines = run(args.dataset, Path(args.paths[0]), args.method, overlays, args.worst)
+        lines = run(
+            args.dataset, Path(args.paths[0]), args.method, overlays, args.worst,
+            args.verbose_scores,
+        )  # fmt: skip
     except (ScoreError, crbd.CrbdError, crdld.CrdldError) as exc:
         print(f"uav: error: {exc}", file=sys.stderr)
         return 2
