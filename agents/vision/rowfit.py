@@ -10,14 +10,15 @@ gaps at one image row differ by 10 % in the median image, by more than 20 % in o
 in seven). A detection is only useful within about a tenth of a spacing, so each reported
 row is fitted on its own:
 
-1. For every row k and every 4-row band, the band's vegetation profile is resampled in
-   row units around the row's current position and demodulated with a Gaussian-windowed
-   cosine/sine pair of one spacing's period (window sigma: half a spacing, so it sees
-   this row and not its neighbours); the phase is the row's offset in that band, the
-   magnitude its weight. One remap and two small products for all rows and bands.
-2. Per row, the offsets (in spacings) are fitted by a robust weighted line in v
-   (Tukey bisquare, two passes), so one weedy or empty band moves nothing, and clipped
-   to ``MAX_SHIFT`` spacings: a row is moved towards its plants, never onto a neighbour.
+1. For every row k and every pair of 4-row bands, the pair's vegetation profile is
+   resampled in row units around the row's current position and demodulated with a
+   Gaussian-windowed cosine/sine pair of one spacing's period (window sigma: half a
+   spacing, so it sees this row and not its neighbours); the phase is the row's offset
+   there, the magnitude its weight. One remap and one small product for all rows.
+2. Per row, the offsets (in spacings) are fitted by a robust weighted line in v (one
+   Tukey-bisquare reweighting), so one weedy or empty band moves little, and clipped to
+   ``MAX_SHIFT`` spacings: a row is moved towards its plants, never onto a neighbour. The
+   line is evaluated at every band.
 
 The offset is fitted in spacings, not pixels: a constant offset in spacings is a straight
 row through the same vanishing point at a slightly different angle, and its slope in v
