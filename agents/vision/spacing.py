@@ -29,8 +29,10 @@ FFT_SIZE = 1024
 FINER_COMB_SHARE = 0.8
 # A band measures a period only if it holds this many of them: with fewer, the windowed
 # spectrum's peak is too broad and leans on the low-frequency texture of soil and light
-# (a forward camera's near rows are 1.5-2 spacings apart across the whole image).
-MIN_PERIODS = 2.5
+# (a forward camera's near rows are 1.5-2 spacings apart across the whole image). Mean
+# CRBD training CRDA / CRDLD development score: 2.0 0.843 / 0.527, 2.25 0.843 / 0.536,
+# 2.5 0.838 / 0.546, 3.0 0.829 / 0.556; 2.25 is the most that costs CRBD nothing.
+MIN_PERIODS = 2.25
 N_DBOT = 40
 N_RATIO = 22
 ITERATIONS = 3
