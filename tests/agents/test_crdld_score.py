@@ -145,8 +145,8 @@ def test_score_command_errors_are_one_line(
 
 @pytest.mark.skipif(not CRDLD_DEV.is_dir(), reason="shared CRDLD data absent")
 def test_default_method_on_the_crdld_development_images() -> None:
-    """Floors at what the detector reaches on the 100 development images (mean 0.543,
-    median 0.553, 95 % of the rows found, precision 0.91) less a margin."""
+    """Floors at what the detector reaches on the 100 development images (mean 0.536,
+    median 0.549, 93 % of the rows found, precision 0.91) less a margin."""
     results = [score.score_one(s, "default") for s in score.samples("crdld", CRDLD_DEV)]
     assert len(results) == 100
     values = [r.score for r in results]
