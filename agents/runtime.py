@@ -5,6 +5,8 @@ An :class:`AgentRuntime` declares ``agents/<name>/alive``, sends commands as sou
 status telemetry and liveliness, publishes its products and state on
 ``uav/<id>/data/<kind>/<topic>``, and stops on the vehicle's ``stop_agents`` notice or,
 when ``stop_when_landed`` is set, when the vehicle has landed after a mission (thesis).
+Its state is repeated every ``STATE_REPEAT_S`` while it does not change, so a late
+viewer (``uav ls``) learns what every agent is doing within that time.
 Callbacks run on zenoh threads; they only record and set events.
 """
 
@@ -29,6 +31,7 @@ from fabric.messages import AgentStatus, Position, Status, Telemetry
 log = logging.getLogger(__name__)
 CONTROL_KEY_AGENT = "vehicle"  # uav/<id>/data/vehicle/control carries stop_agents
 CONTROL_TOPIC = "control"
+STATE_REPEAT_S = 0.5
 
 
 @dataclass
@@ -96,6 +99,9 @@ class AgentRuntime:
         self.stop_when_landed = stop_when_landed
         self.client = Client(session, self.name, priority=priority)
         self._lock = threading.Lock()
+        self._state_lock = threading.Lock()  # one state put at a time: the last one wins
+        self._state: tuple[AgentStatus, float] | None = None  # the last, and when (monotonic)
+        self._closed = threading.Event()
         self._token = declare_agent(session, self.name)
         self._vehicle_events: list[bool] = []
         self._subs: list[Any] = [
@@ -106,6 +112,8 @@ class AgentRuntime:
         self.client.subscribe_telemetry(vehicle, "position", self._on_telemetry)
         self.client.subscribe_telemetry(vehicle, "status", self._on_telemetry)
         self._directory = Directory(session, self._on_liveliness)
+        self._repeater = threading.Thread(target=self._repeat_state, daemon=True)
+        self._repeater.start()
 
     # --- zenoh threads -----------------------------------------------------------------
 
@@ -172,20 +180,34 @@ class AgentRuntime:
         topic: str = "state",
     ) -> None:
         """An ``AgentStatus`` on ``uav/<id>/data/<kind>/<topic>`` (``state``: the agent's
-        own; ``camera``: its camera's condition)."""
-        self.publish(
-            topic,
-            AgentStatus(
-                agent=self.name,
-                vehicle=self.vehicle,
-                state=state,
-                detail=detail,
-                at=time.time(),
-                counters=counters or {},
-            ),
+        own, repeated while it lasts; ``camera``: its camera's condition)."""
+        status = AgentStatus(
+            agent=self.name,
+            vehicle=self.vehicle,
+            state=state,
+            detail=detail,
+            at=time.time(),
+            counters=counters or {},
         )
+        if topic != "state":
+            self.publish(topic, status)
+            return
+        with self._state_lock:
+            self.publish(topic, status)
+            self._state = (status, time.monotonic())
+
+    def _repeat_state(self) -> None:
+        while not self._closed.wait(STATE_REPEAT_S / 2):
+            with self._state_lock:
+                if self._state is None or time.monotonic() - self._state[1] < STATE_REPEAT_S:
+                    continue
+                status = msgspec.structs.replace(self._state[0], at=time.time())
+                self.publish("state", status)
+                self._state = (status, time.monotonic())
 
     def close(self) -> None:
+        self._closed.set()
+        self._repeater.join(timeout=2.0)
         self._directory.close()
         for sub in self._subs:
             sub.undeclare()

@@ -137,3 +137,8 @@ class LogArgs(Args, frozen=True):
 
 class StopAgentsArgs(Args, frozen=True):
     reason: Annotated[str, Meta(max_length=200)] = ""
+
+
+class StartMissionArgs(Args, frozen=True):
+    # the mission agent to start, by name (croprow-1) or kind (croprow); "": any of them
+    agent: Annotated[str, Meta(pattern="^([a-z0-9][a-z0-9-]{0,31})?$")] = ""

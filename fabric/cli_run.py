@@ -2,9 +2,11 @@
 
 The shell around :class:`fabric.supervisor.Supervisor`: one loop over a queue of events
 (a child exited, a signal arrived) with the core's next deadline as the timeout. Each
-child runs in its own process group with its output prefixed ``[name]``; SIGTERM or
-SIGINT stops them all (SIGTERM, then SIGKILL after ``stop_timeout_s``), last started
-first, and then ``uav run`` exits 0.
+child runs in its own process group with its output prefixed ``[name]``; a restarted one
+has ``UAV_RESTART`` (its restart count) in its environment. SIGTERM or SIGINT stops them
+all (SIGTERM, then SIGKILL after ``stop_timeout_s``): the agents first, last started
+first, then the vehicle agent once they have exited (it commands its ``on_stop`` action
+as it goes), and then ``uav run`` exits 0.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from fabric import node_config
-from fabric.supervisor import Program, Start, Supervisor
+from fabric.supervisor import ENV_RESTART, Program, Start, Supervisor
 
 Event = tuple[str, str, int]  # ("exit", name, code) | ("signal", "", signum)
 
@@ -57,14 +59,19 @@ class Runner:
         self.events: queue.SimpleQueue[Event] = queue.SimpleQueue()
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.kill_at: float | None = None
+        self.signalled: set[str] = set()  # sent SIGTERM while stopping
 
     def _spawn(self, start: Start) -> None:
         prog: Program = start.program
         now = time.monotonic()
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **prog.env}
+        env.pop(ENV_RESTART, None)
+        if start.restart:
+            env[ENV_RESTART] = str(start.restart)
         try:
             proc = subprocess.Popen(
                 prog.argv,
-                env={**os.environ, "PYTHONUNBUFFERED": "1", **prog.env},
+                env=env,
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE,
                 stderr=subprocess.STDOUT,
@@ -102,7 +109,14 @@ class Runner:
         if self.sup.stopping:
             return
         _say(f"{signal.Signals(signum).name}: stopping {len(self.procs)} program(s)")
-        for name in self.sup.shutdown():
+        self._terminate(self.sup.shutdown())
+
+    def _terminate(self, names: list[str]) -> None:
+        """SIGTERM to ``names`` (the supervisor's next wave), SIGKILL if they linger."""
+        if not names:
+            return
+        for name in names:
+            self.signalled.add(name)
             self._signal(name, signal.SIGTERM)
         self.kill_at = time.monotonic() + self.stop_timeout_s
 
@@ -120,10 +134,11 @@ class Runner:
                 kind, name, value = "tick", "", 0
             if kind == "exit":
                 self._exited(name, value)
+                self._terminate(self.sup.to_stop())  # the vehicle agent, once agents are gone
             elif kind == "signal":
                 self._stop(value)
             if self.kill_at is not None and time.monotonic() >= self.kill_at:
-                for left in list(self.procs):
+                for left in [n for n in self.procs if n in self.signalled]:
                     _say(f"{left} did not stop in {self.stop_timeout_s:g} s: SIGKILL")
                     self._signal(left, signal.SIGKILL)
                 self.kill_at = None
@@ -139,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
     if args.dry_run:
         for prog in programs:
             env = " ".join(f"{k}={v}" for k, v in sorted(prog.env.items()))
-            print(f"{prog.name} [{prog.restart}]: {env + ' ' if env else ''}{' '.join(prog.argv)}")
+            policy = f"{prog.restart}, mission" if prog.mission else prog.restart
+            print(f"{prog.name} [{policy}]: {env + ' ' if env else ''}{' '.join(prog.argv)}")
         return 0
     runner = Runner(Supervisor(programs, config.backoff), config.restart.stop_timeout_s)
     for sig in (signal.SIGINT, signal.SIGTERM):

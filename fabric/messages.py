@@ -188,6 +188,8 @@ class Status(Telemetry, kw_only=True):
     last_text: str = ""  # last STATUSTEXT from the autopilot
     controller: str = ""  # the source holding motion control, if any
     rejected: dict[str, int] = {}  # counters of refused input, by reason
+    mission_start: str = ""  # id of the last start_mission accepted ("" none since boot)
+    mission_start_agent: str = ""  # the mission agent it names ("": any of this vehicle's)
 
 
 class Home(Telemetry, kw_only=True):

@@ -13,6 +13,8 @@
     name = "croprow"
     command = ["uav", "agent", "croprow", "--vehicle", "1"]
     credentials = "/etc/uav/certs/croprow-1"     # its own identity (certificate CN)
+    # restart = "on-failure"         # the default for a mission agent; "always" for others
+    # mission = true                 # a mission agent uav run cannot recognise (a wrapper)
 
     [restart]
     initial_s = 1.0                  # first restart delay, doubled per quick failure
@@ -23,6 +25,13 @@
 The session reaches each program through the environment every ``uav`` command reads
 (``UAV_CONNECT``, ``UAV_CREDENTIALS``), so any command line works, including ones that
 do not exist yet.
+
+Mission agents fly once (``fabric.supervisor``): ``uav agent croprow`` and ``uav agent
+circle`` are recognised in the command line, anything else is one when it says
+``mission = true`` (a wrapper script, a mission agent of your own). Recognising them
+makes the shipped commands safe with no setting to forget; the field covers command lines
+that cannot be recognised. ``restart = "always"`` is refused for them: it would fly the
+mission again after it ended.
 """
 
 from __future__ import annotations
@@ -41,6 +50,7 @@ from fabric.errors import ConfigError
 from fabric.supervisor import Backoff, Program, RestartPolicy
 
 UAV_ARGV = (sys.executable, "-m", "fabric.cli")  # "uav" in a command: this installation
+MISSION_AGENTS = ("croprow", "circle")  # `uav agent <kind>` that fly a mission
 
 
 class SessionSection(Struct, forbid_unknown_fields=True, frozen=True):
@@ -63,7 +73,8 @@ class AgentSection(Struct, forbid_unknown_fields=True, frozen=True):
     command: Annotated[list[str], Meta(min_length=1)]
     credentials: str = ""
     env: dict[str, str] = {}
-    restart: RestartPolicy = "always"
+    restart: RestartPolicy | None = None  # on-failure for a mission agent, else always
+    mission: bool = False  # a mission agent (uav agent croprow|circle are, whatever this says)
 
 
 class RestartSection(Struct, forbid_unknown_fields=True, frozen=True):
@@ -98,7 +109,25 @@ def load(path: str) -> NodeConfig:
         raise ConfigError(f"{path}: {exc}") from None
     if not config.vehicle and not config.agents:
         raise ConfigError(f"{path}: nothing to run (no [vehicle] and no [[agents]])")
+    for agent in config.agents:
+        if is_mission(agent) and agent.restart == "always":
+            raise ConfigError(
+                f'{path}: [[agents]] {agent.name}: restart = "always" is refused for a mission '
+                'agent (it would fly the mission again after it ended); use "on-failure" '
+                '(its default) or "never"'
+            )
     return config
+
+
+def is_mission(agent: AgentSection) -> bool:
+    """``mission = true``, or a ``uav agent croprow|circle`` command line."""
+    argv = agent.command
+    for i in range(1, len(argv) - 1):
+        program = Path(argv[i - 1]).name
+        uav = program == "uav" or argv[i - 1] == "fabric.cli"
+        if uav and argv[i] == "agent" and argv[i + 1] in MISSION_AGENTS:
+            return True
+    return agent.mission
 
 
 def _resolve(path: str, base: Path) -> str:
@@ -130,8 +159,10 @@ def programs(config: NodeConfig, base: Path) -> list[Program]:
                             ("--autopilot", v.autopilot)):  # fmt: skip
             argv += [flag, value] if value else []
         out.append(Program("vehicle", command_line([*argv, *v.args]), v.restart,
-                           _env(config, v.credentials, {}, base)))  # fmt: skip
+                           _env(config, v.credentials, {}, base), stop_last=True))  # fmt: skip
     for agent in config.agents:
         env = _env(config, agent.credentials, agent.env, base)
-        out.append(Program(agent.name, command_line(agent.command), agent.restart, env))
+        mission = is_mission(agent)
+        restart = agent.restart or ("on-failure" if mission else "always")
+        out.append(Program(agent.name, command_line(agent.command), restart, env, mission))
     return out

@@ -5,6 +5,11 @@ Each frame: ``agents.vision.croprow.detect_rows`` → ``agents.vision.follower.f
 :class:`agents.mission.croprow.CropRowMission`, whose commands go to the vehicle as this
 agent's source. Detections go out on
 ``uav/<id>/data/croprow/rows``, the mission state on ``uav/<id>/data/croprow/state``.
+
+A mission agent (``agents.lifecycle``): it takes off only after an explicit start
+(``--start now``, or ``start_mission``) and once its camera is live, hands the vehicle
+over with RTL when stopped in flight, and exits 0 after the mission, 3 after ending early
+but safely (aborted to a landing, or stopped in flight), 1 on a failure.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import logging
 import time
 from typing import Any
 
+from agents import lifecycle
 from fabric import session
 
 log = logging.getLogger(__name__)
@@ -50,6 +56,13 @@ def add_parser(sub: Any) -> None:
     parser.add_argument(
         "--hold-timeout", type=float, default=8.0, help="held this long unrecovered: RTL, s"
     )
+    parser.add_argument(
+        "--camera-wait",
+        type=float,
+        default=5.0,
+        help="after a start, wait this long for a good camera frame, else refuse it, s",
+    )
+    lifecycle.add_arguments(parser)
     session.add_arguments(parser)
     parser.set_defaults(func=run)
 
@@ -71,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
             priority=args.priority,
             stop_when_landed=False,
         )
+        lifecycle.stop_on_signals(rt)
         loop = CropRowLoop(rt, source, args)
         print(f"{rt.name} ready: vehicle {args.vehicle}, camera {spec}", flush=True)
         try:
@@ -78,10 +92,21 @@ def run(args: argparse.Namespace) -> int:
         finally:
             loop.close()
             rt.close()
-        print(f"{rt.name} stopped: {rt.stop_reason or loop.outcome()}", flush=True)
+        started = loop.mission.state != "idle"
+        why = loop.outcome() if started else f"before a start ({rt.stop_reason or 'no start'})"
+        print(f"{rt.name} stopped: {why}", flush=True)
         log.info("counters %s", loop.mission.counters)
-    # done after a safe-state RTL is a safe end, not a completed mission
-    return 0 if loop.mission.state == "done" and not loop.aborted else 1
+    return exit_code(loop)
+
+
+def exit_code(loop: Any) -> int:
+    """0 the mission was flown (or never started), 3 it ended early but safely (a safe-state
+    RTL after a hold, or a stop in flight handed over), 1 otherwise."""
+    if loop.handover is not None:
+        return lifecycle.EXIT_ENDED if loop.handover[0] else lifecycle.EXIT_FAILED
+    if loop.mission.state == "done":
+        return lifecycle.EXIT_ENDED if loop.aborted else lifecycle.EXIT_DONE
+    return lifecycle.EXIT_DONE if loop.mission.state == "idle" else lifecycle.EXIT_FAILED
 
 
 def now() -> float:

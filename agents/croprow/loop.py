@@ -8,6 +8,9 @@ Frames pass ``agents.camera.health.CameraHealth`` first: a bad frame (undecodabl
 another size) never reaches the mission, and each change of the camera's condition is
 logged and published on ``uav/<id>/data/croprow/camera``. The mission's state changes go
 to ``uav/<id>/data/croprow/state``.
+Before the mission it waits for a start (``agents.mission.start``: ``--start now`` or
+``start_mission``) with the camera live; when asked to stop in flight it hands over
+(``agents.lifecycle``).
 """
 
 from __future__ import annotations
@@ -19,8 +22,10 @@ import queue
 import time
 from typing import Any
 
+from agents import lifecycle
 from agents.camera.health import CameraHealth
 from agents.mission.croprow import CropRowMission, Guidance, MissionConfig, Send, StateChange
+from agents.mission.start import StartGate
 from agents.runtime import AgentRuntime
 from agents.vision import croprow, follower
 from fabric.messages import Ack, CropRowDetection, RowLine
@@ -52,6 +57,9 @@ class CropRowLoop:
         self.acks: queue.SimpleQueue[tuple[str, Ack]] = queue.SimpleQueue()
         self.seq = 0
         self.aborted = ""  # why the mission flew RTL from a hold (a safe state, not the end)
+        self.gate = StartGate(rt.name, rt.kind, lifecycle.start_now(args, rt.name),
+                              needs_camera=True, camera_wait_s=args.camera_wait)  # fmt: skip
+        self.handover: tuple[bool, str] | None = None  # how a stop in flight handed over
         self._last: tuple[str, str] = ("idle", "")
 
     def clock(self) -> float:
@@ -66,18 +74,42 @@ class CropRowLoop:
         while self.rt.snapshot()[0] is None and time.monotonic() < deadline:
             if self.rt.stop.wait(0.1):
                 return
+        if not lifecycle.wait_for_start(self.rt, self.gate, self._watch_camera):
+            return
         self._perform(self.mission.start(self.clock()))
         while not self.rt.stop.is_set() and self.mission.state != "done":
             frame = self.camera.read(FRAME_TIMEOUT_S)
             now = self.clock()
-            report = self.camera.poll(now)
-            if report is not None:
-                self.rt.publish_state(report.state, report.detail, report.counters, topic="camera")
-                self.mission.on_camera(report.detail if report.state == "bad" else None)
+            self._camera_report(now)
             self._inputs(now)
             if frame is not None:
                 self._perform(self.mission.on_frame(self._guidance(frame), now))
             self._perform(self.mission.tick(now))
+        if self.rt.stop.is_set() and self.mission.state not in ("idle", "done"):
+            effects = self.mission.stop(self.rt.stop_reason)
+            self._perform([e for e in effects if isinstance(e, StateChange)])
+            self.handover = lifecycle.hand_over(self.rt, send=bool(effects))
+
+    def _camera_report(self, now: float) -> None:
+        report = self.camera.poll(now)
+        if report is not None:
+            self.rt.publish_state(report.state, report.detail, report.counters, topic="camera")
+            self.mission.on_camera(report.detail if report.state == "bad" else None)
+
+    def _watch_camera(self, now: float) -> None:
+        """While waiting for the start: frames are read (and dropped) to know whether the
+        camera is live, and the gate is told why not."""
+        self.camera.read(FRAME_TIMEOUT_S)
+        self._camera_report(now)
+        condition = self.camera.judge(now)
+        if condition == "ok":
+            self.gate.on_camera("")
+        elif condition == "bad":
+            self.gate.on_camera(f"bad frames: {self.camera.last_reason}")
+        elif self.camera.frames:
+            self.gate.on_camera("the camera went silent")
+        else:
+            self.gate.on_camera("no frame from the camera yet")
 
     def _inputs(self, now: float) -> None:
         while True:
@@ -134,6 +166,8 @@ class CropRowLoop:
     def outcome(self) -> str:
         """One sentence: how the mission ended (or where it stopped)."""
         state, detail = self._last
+        if self.handover is not None:
+            return f"stopped in flight ({self.rt.stop_reason}): {self.handover[1]}"
         if self.aborted:
             return f"aborted to a safe landing ({self.aborted}), now {state}"
         return f"{state}: {detail}" if detail else state

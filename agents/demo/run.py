@@ -158,6 +158,8 @@ class DemoRun:
                 str(rows.get("spacing_m", 0.75)),
                 "--row-heading",
                 str(rows.get("heading_deg", 0.0)),
+                "--start",
+                "now",
             )
 
     # --- watching ----------------------------------------------------------------------

@@ -28,7 +28,8 @@ Safety: no usable frame for ``camera_timeout_s`` → HOLD (with the camera's own
 away for ``hold_timeout_s`` (a refused RTL is asked again after another hold). A step
 command that is rejected or fails → HOLD then RTL; ``max_rejected`` guidance setpoints
 refused in a row → the same. The vehicle agent disappearing → HOLD (nothing can be sent)
-until it returns, then RTL.
+until it returns, then RTL. ``stop`` (the agent is stopping) hands the vehicle over: RTL
+from any state in flight, as the agent's last command.
 
 Inputs carry ``now`` (monotonic seconds); outputs are :class:`Send` and
 :class:`StateChange` effects. No IO, no clock.
@@ -171,6 +172,13 @@ class CropRowMission:
                 self._set("hold", f"RTL {status}: {detail}")
             else:
                 self._hold(now, f"{self.state} {status}: {detail}")
+        return self._drain()
+
+    def stop(self, reason: str) -> list[Effect]:
+        """The agent is stopping (a signal, stop_agents): in flight it sends RTL as its last
+        command (none when its own RTL runs already: the vehicle flies that on)."""
+        if self.state not in ("idle", "rtl", "done"):
+            self._rtl(f"stopping ({reason}): handing over with RTL")
         return self._drain()
 
     def tick(self, now: float) -> list[Effect]:

@@ -1,7 +1,8 @@
 """Bad input with real processes (issue #6): a camera that stops, bad frames, a vehicle that
 refuses the agent's commands, the vehicle agent disappearing. Each time the crop-row agent
 logs, says so on its data topics, stays alive, and the vehicle holds, then flies RTL and
-lands at home; the agent then exits with one clear line (status 1: aborted, not done)."""
+lands at home; the agent then exits with one clear line (status 3: the mission ended early
+but safely, not done)."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ def croprow(rig: Rig, source: str = f"zenoh:{CAM}") -> tuple[Proc, Watch, Watch]
     """The crop-row agent, and watches of its state and camera topics."""
     state, camera = rig.data("croprow", "state"), rig.data("croprow", "camera")
     agent = rig.start("agent", "croprow", "--vehicle", VID, "--source", source,
-                      "--hold-timeout", HOLD_S)  # fmt: skip
+                      "--hold-timeout", HOLD_S, "--start", "now")  # fmt: skip
     agent.wait_for("ready", 30)
     return agent, state, camera
 
@@ -39,14 +40,14 @@ def flying(state: Watch) -> AgentStatus:
 
 
 def safe_end(rig: Rig, agent: Proc, state: Watch, hold: AgentStatus) -> None:
-    """After ``hold``: RTL, landed at home, mission done, the agent gone with status 1."""
+    """After ``hold``: RTL, landed at home, mission done, the agent gone with status 3."""
     assert agent.popen.poll() is None, agent.lines[-20:]  # holding, not crashed
     rtl = state.wait(lambda s: s.state == "rtl", 30, "rtl after the hold")
     assert state.items.index(rtl) > state.items.index(hold)
     pos = rig.landed(60)
     assert math.hypot(pos.north_m, pos.east_m) < 1.0, pos
     state.wait(lambda s: s.state == "done", 20, "mission done")
-    assert agent.popen.wait(20) == 1
+    assert agent.popen.wait(20) == 3
     line = agent.wait_for(r"stopped: aborted to a safe landing").string
     assert hold.detail in line, line
     assert not any("Traceback" in x for x in agent.lines), agent.lines

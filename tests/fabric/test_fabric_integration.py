@@ -146,7 +146,7 @@ def test_client_api_against_in_process_vehicle(router: str) -> None:
 def test_uav_ls_and_send(router: str, responder: Proc) -> None:
     conn = ["--connect", router, "--no-multicast"]
     ls = run_uav("ls", "--json", *conn)
-    assert json.loads(ls.stdout) == {"vehicles": ["1", "2"], "agents": []}
+    assert json.loads(ls.stdout) == {"vehicles": ["1", "2"], "agents": [], "states": {}}
 
     done = run_uav("send", "1", "takeoff", "alt_m=10", "--json", *conn)
     assert done.returncode == 0, done.stderr

@@ -5,10 +5,12 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 from msgspec import Meta, Struct
+
+OnStop = Literal["rtl", "land", "hold"]  # what a stopping agent has an airborne copter do
 
 
 class ConfigFileError(Exception):
@@ -67,6 +69,8 @@ class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     spray_pwm: tuple[int, int] = (1000, 2000)
     plugins: list[str] = []
     log_path: str = ""  # flight log (JSON lines); "" = $XDG_STATE_HOME/uav-fabric/flight-<id>.log
+    on_stop: OnStop = "rtl"  # the agent stopping while airborne: commanded first (stopping.py)
+    stop_wait_s: Annotated[float, Meta(ge=0, le=60)] = 3.0  # for the autopilot to show its mode
 
 
 def replace(config: VehicleConfig, **changes: object) -> VehicleConfig:

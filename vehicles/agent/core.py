@@ -23,7 +23,8 @@ from fabric import keys, messages
 from fabric.errors import DecodeError, InvalidKeyError
 from fabric.messages import Ack, Status, VehicleState
 from vehicles import mavlink as mav
-from vehicles.agent import safety
+from vehicles.agent import safety, stopping
+from vehicles.agent.commands.start import SHARED_KEY as MISSION_START
 from vehicles.agent.config import VehicleConfig
 from vehicles.agent.executor import (
     AckOut,
@@ -100,6 +101,9 @@ class VehicleCore:
         self._lost_source = ""
         self._setpoint_at: dict[str, float] = {}
         self._model_version = 0  # counts the model's updates: a safety check stays valid
+        self.closing = False  # the agent is stopping: no command is taken any more
+        self.stop_action: stopping.StopAction | None = None
+        self._stop_sent_at = 0.0
 
     # --- commands ----------------------------------------------------------------------
 
@@ -154,6 +158,9 @@ class VehicleCore:
             return None
         cmd, name = decoded.command, decoded.name
         ident = (cmd.source, cmd.id or f"auto-{next(self._auto_ids)}", decoded.encoding)
+        if self.closing:
+            self._reject("the vehicle agent is shutting down", "stopping", ident, name)
+            return None
         if reason := self._access(cmd.source, name):
             self._reject(reason, "access", ident, name)
             return None
@@ -218,6 +225,7 @@ class VehicleCore:
     # --- executor and flows ------------------------------------------------------------
 
     def _apply(self, effects: list[Any], now: float) -> None:
+        cancelled: Request | None = None
         for eff in effects:
             if isinstance(eff, AckOut):
                 self._ack(eff)
@@ -227,8 +235,9 @@ class VehicleCore:
                 runner = self.flows.pop((eff.request.source, eff.request.id), None)
                 if runner is not None:
                     runner.cancel("cancelled")
+                cancelled = eff.request
             elif isinstance(eff, ControllerLost):
-                self._controller_lost(eff.source, eff.reason, now)
+                self._controller_lost(eff.source, eff.reason, now, cancelled)
 
     def _ack(self, eff: AckOut) -> None:
         req = eff.request
@@ -247,7 +256,8 @@ class VehicleCore:
             # or turned since (queued behind other commands)
             self._apply(self.executor.finish(req.source, req.id, False, reason, None, now), now)
             return
-        ctx = Context(self.model, self.model.system_id, now, self.config, self.shared, req.source)
+        ctx = Context(self.model, self.model.system_id, now, self.config, self.shared, req.source,
+                      req.id)  # fmt: skip
         outbox: list[Any] = []
         emits: list[Emit] = []
         runner = FlowRunner(ctx, spec.handler(ctx, req.args), outbox, emits)
@@ -377,8 +387,15 @@ class VehicleCore:
             self.executor.queues.get(INTERNAL_SOURCE)
         )
 
-    def _controller_lost(self, source: str, reason: str, now: float) -> None:
+    def _controller_lost(
+        self, source: str, reason: str, now: float, cancelled: Request | None = None
+    ) -> None:
         if self.model.landed:
+            return
+        if carry := self._carried_on(source, cancelled):
+            log.warning("%s during a return or landing: the vehicle flies its %s on", reason, carry)
+            self._lost_source = source
+            self.submit_internal(carry, now)
             return
         log.warning("%s: hold", reason)
         self._lost_source = source
@@ -387,12 +404,47 @@ class VehicleCore:
         if source not in cl.gcs_sources and cl.rtl_after_s > 0:
             self._rtl_at = now + cl.rtl_after_s
 
+    def _carried_on(self, source: str, cancelled: Request | None) -> str:
+        """The rtl or land under way when its source vanished (an agent's last command as
+        it stops, or the autopilot already in RTL or LAND): the vehicle carries it on as
+        its own, with no hold first, since it needs no one to steer it ("" otherwise)."""
+        name = cancelled.name if cancelled is not None and cancelled.source == source else ""
+        if name in _CARRIED_MODES.values():
+            return name
+        return _CARRIED_MODES.get(self.model.custom_mode, "")
+
     def handle_agent(self, name: str, online: bool, now: float) -> list[Effect]:
         """Liveliness of ``agents/<name>/alive`` changed."""
         self._now = now
         if not online:
             self._apply(self.executor.source_gone(name, now), now)
         return self._drain()
+
+    def handle_stop(self, now: float) -> list[Effect]:
+        """The agent is stopping: no command is taken from now on, every command ends,
+        and an airborne copter gets the configured safe action (``vehicles.agent.stopping``);
+        ``stop_settled`` tells when the autopilot has shown it."""
+        self._now = now
+        self.closing = True
+        self._rtl_at = None
+        self._apply(self.executor.cancel_all("failed", "the vehicle agent is shutting down"), now)
+        self.flows.clear()
+        self.executor.controller = None
+        action = stopping.safe_action(self.model, self.config.on_stop)
+        if isinstance(action, str):
+            log.info("stopping: %s", action)
+        else:
+            log.warning("stopping while %s: %s", action.why, action.command)
+            self.stop_action, self._stop_sent_at = action, now
+            self.submit_internal(action.command, now)
+        return self._drain()
+
+    def stop_settled(self) -> bool:
+        """Nothing left to wait for before exiting: no action, its mode shown, or no link."""
+        action = self.stop_action
+        if action is None or not self.model.link_up:
+            return True
+        return stopping.confirmed(self.model, action, self._stop_sent_at)
 
     def _periodic(self, now: float) -> None:
         if now >= self._next_heartbeat:
@@ -414,7 +466,8 @@ class VehicleCore:
         m = self.model
         holder = self.executor.holder(now)
         # what a status sample is published early for; the sample itself is built only then
-        key = (m.custom_mode, m.armed, m.link_up, m.landed, holder.source if holder else "")
+        key = (m.custom_mode, m.armed, m.link_up, m.landed, holder.source if holder else "",
+               self.shared.get(MISSION_START))  # fmt: skip
         if now >= self._next_slow or key != self._last_status:
             period = 1.0 / self.config.rates.slow_hz
             self._next_slow = (
@@ -444,6 +497,7 @@ class VehicleCore:
         m = self.model
         holder = self.executor.holder(self._now)
         texts = list(m.texts)
+        start_id, start_agent = self.shared.get(MISSION_START, ("", ""))
         return Status(
             time_boot_s=m.time_boot_s, mode=m.mode if m.custom_mode >= 0 else "UNKNOWN",
             armed=m.armed, link="ok" if m.link_up else "lost", landed=m.landed,
@@ -453,6 +507,7 @@ class VehicleCore:
             controller=holder.source if holder else "",
             rejected=dict(self.rejected) | ({"duplicate": self.executor.duplicates}
                                             if self.executor.duplicates else {}),
+            mission_start=start_id, mission_start_agent=start_agent,
         )  # fmt: skip
 
     def state(self, now: float) -> VehicleState:
@@ -467,6 +522,9 @@ class VehicleCore:
     def _drain(self) -> list[Effect]:
         out, self._out = self._out, []
         return out
+
+
+_CARRIED_MODES: dict[int, str] = {mav.CopterMode.RTL: "rtl", mav.CopterMode.LAND: "land"}
 
 
 def _next_slot(due: float, period: float, now: float) -> float:

@@ -117,6 +117,7 @@ class Context:
     config: Any = None
     extra: dict[str, Any] = field(default_factory=dict)  # shared by the vehicle's flows
     source: str = ""  # who sent the command being run
+    command_id: str = ""  # that command's id
 
 
 @dataclass

@@ -169,7 +169,31 @@ class VehicleAgent:
         while not self.stop.is_set():
             self._ensure_link()
             self._turn()
+        self._stop_safely()
         self.close()
+
+    def _stop_safely(self) -> None:
+        """Before exiting: no more commands, and an airborne copter given the configured
+        ``on_stop`` action, waiting up to ``stop_wait_s`` for the autopilot to show it."""
+        with self.lock:
+            self._dispatch(self.core.handle_stop(time.monotonic()))
+            action = self.core.stop_action
+        self._publish()
+        if action is None:
+            return
+        deadline = time.monotonic() + self.config.stop_wait_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                if self.core.stop_settled():
+                    break
+            self._turn()
+        with self.lock:
+            settled, mode = self.core.stop_settled(), self.core.model.mode
+        if settled:
+            log.warning("stopping: %s commanded, the autopilot shows %s", action.command, mode)
+        else:
+            log.error("stopping: the autopilot did not show %s within %g s (still %s)",
+                      action.command, self.config.stop_wait_s, mode)  # fmt: skip
 
     def _turn(self) -> None:
         """Wait for the next event (a command's leftovers, autopilot bytes, a timer)."""

@@ -15,12 +15,13 @@
 | mission_start | motion | AUTO engaged (or the mission completed, ``wait=true``) |
 | get_position, get_state | plain | at once, the answer in ``result`` |
 | log, stop_agents | plain | at once |
+| start_mission | plain | at once (the start shows on the status) |
 """
 
 from __future__ import annotations
 
-from vehicles.agent.commands import flight, missions, motion, payload, queries
+from vehicles.agent.commands import flight, missions, motion, payload, queries, start
 from vehicles.agent.registry import REGISTRY
 
-MODULES = (flight, missions, motion, payload, queries)
+MODULES = (flight, missions, motion, payload, queries, start)
 __all__ = ["MODULES", "REGISTRY"]
