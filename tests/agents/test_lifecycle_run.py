@@ -25,7 +25,8 @@ def _uav_run(rig: Rig, tmp: Path, *circle: str) -> Proc:
     )
     argv = ["uav", "agent", "circle", "--vehicle", "1", "--alt", "3", "--start", "now",
             "--no-multicast", *circle]  # fmt: skip
-    (tmp / "pi.toml").write_text(f"""
+    (tmp / "pi.toml").write_text(
+        f"""
 [session]
 connect = ["{rig.router}"]
 [vehicle]
@@ -37,7 +38,8 @@ command = {argv!r}
 [restart]
 initial_s = 0.1
 stop_timeout_s = 10
-""".replace("'", '"'))
+""".replace("'", '"')
+    )
     run = Proc([*UAV, "run", "--config", str(tmp / "pi.toml")])
     rig.procs.append(run)
     run.wait_for(r"\[vehicle\] vehicle 1 ready", 30)
