@@ -345,3 +345,50 @@ def test_a_row_lost_well_short_of_the_others_is_coasted_further() -> None:
         m.on_frame(None, t)
     assert m.state == "overshoot"
     assert m._row_lengths[-1] == pytest.approx(4.0 + 6.0 + 3.0, abs=0.35)
+
+
+def _flown_to(phase: str) -> CropRowMission:
+    """A mission driven to ``phase`` (a fresh one for "idle")."""
+    m = CropRowMission(MissionConfig(confirm_frames=1, overshoot_m=0.6, camera_timeout_s=1.0))
+    if phase == "idle":
+        return m
+    reach = {"hold": "follow", "rtl": "takeoff", "done": "takeoff"}.get(phase, phase)
+    out, t = m.start(0.0), 0.0
+    for step in ("search", "follow", "overshoot", "shift", "turn"):
+        if m.state == reach:
+            break
+        if step == "follow":
+            m.on_frame(ROW, t + 0.1)
+        elif step == "overshoot":
+            out, t = coast(m, t + 0.1, 12)
+        else:
+            out = ack_step(m, out, t)
+    if phase == "hold":
+        m.tick(5.0)  # no frame for longer than the camera timeout
+    elif phase in ("rtl", "done"):
+        out = m.stop("test")
+        if phase == "done":
+            m.on_ack(sends(out)[0].tag, "done", "", 1.0)
+            m.on_status(landed=True, armed=False)
+    assert m.state == phase
+    return m
+
+
+@pytest.mark.parametrize("phase", ["takeoff", "search", "follow", "overshoot", "shift", "turn",
+                                   "hold"])  # fmt: skip
+def test_stopping_in_flight_hands_over_with_rtl_from_every_state(phase: str) -> None:
+    m = _flown_to(phase)
+    out = m.stop("SIGTERM")
+    assert [(s.name, s.args) for s in sends(out)] == [("rtl", {})]
+    assert states(out) == ["rtl"]
+    change = next(e for e in out if isinstance(e, StateChange))
+    assert change.detail == "stopping (SIGTERM): handing over with RTL"
+
+
+@pytest.mark.parametrize("phase", ["idle", "rtl", "done"])
+def test_stopping_sends_nothing_before_the_start_after_the_end_or_in_its_own_rtl(
+    phase: str,
+) -> None:
+    m = _flown_to(phase)
+    assert m.stop("SIGTERM") == []
+    assert m.state == phase

@@ -28,6 +28,10 @@ def test_the_example_pi_config_runs_the_vehicle_agent_and_two_agents() -> None:
     assert programs[0].argv[-2:] == ("--config", str(DEPLOY / "pi" / "vehicle-1.toml"))
     assert programs[1].env["UAV_CREDENTIALS"] == str(DEPLOY / "pi" / "certs" / "croprow-1")
     assert {p.env["UAV_CONNECT"] for p in programs} == {"tls/192.168.1.10:7447"}
+    croprow, ndvi = programs[1:]
+    assert (croprow.mission, croprow.restart) == (True, "on-failure")  # flies once
+    assert (ndvi.mission, ndvi.restart) == (False, "on-failure")
+    assert programs[0].stop_last  # the vehicle agent stops after the agents
 
 
 def test_the_example_vehicle_config_loads_with_an_allow_list() -> None:

@@ -127,6 +127,11 @@ credentials = "/etc/uav/certs/croprow-1"
         ("[[agents]]\nname = 'x'\ncommand = []\n", "length >= 1"),
         ("[vehicle]\nconfg = 'typo.toml'\n", "unknown field `confg`"),
         ("[[agents]]\nname = 'x'\ncommand = ['y']\nrestart = 'sometimes'\n", "restart"),
+        (
+            "[[agents]]\nname = 'croprow'\ncommand = ['uav', 'agent', 'croprow', '--vehicle', '1']"
+            "\nrestart = 'always'\n",
+            'croprow: restart = "always" is refused for a mission agent',
+        ),
     ],
 )
 def test_a_bad_run_config_is_one_line_naming_the_field(

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fabric.supervisor import Backoff, Program, Supervisor
+from fabric.supervisor import EXIT_MISSION_ENDED, Backoff, Program, Supervisor
 
 BACKOFF = Backoff(initial_s=1.0, max_s=8.0, reset_after_s=60.0)
 
@@ -115,3 +115,66 @@ def test_a_program_is_never_started_twice_or_while_running(
             sup.started(start.program.name, now)
             running.add(start.program.name)
     assert {n for n, s in sup.states.items() if s.running} == running
+
+
+# --- mission agents, and the order of a shutdown ---------------------------------------
+
+
+def _mission(policy: str = "on-failure") -> Supervisor:
+    prog = Program("croprow", ("uav",), policy, mission=True)  # type: ignore[arg-type]
+    return Supervisor([prog], BACKOFF)
+
+
+@pytest.mark.parametrize(
+    ("policy", "code", "restarts"),
+    [
+        ("on-failure", 0, False),  # the mission was flown
+        ("on-failure", EXIT_MISSION_ENDED, False),  # it ended early, safely
+        ("on-failure", 1, True),  # a failure: back, to wait for a start
+        ("on-failure", -9, True),  # killed in flight: likewise
+        ("never", -9, False),
+    ],
+)
+def test_a_mission_agent_whose_mission_ended_is_never_restarted(
+    policy: str, code: int, restarts: bool
+) -> None:
+    sup = _mission(policy)
+    _start(sup, 0.0)
+    assert (sup.exited("croprow", code, 1.0) is not None) is restarts
+
+
+def test_a_mission_agent_must_not_be_restarted_always() -> None:
+    with pytest.raises(ValueError, match="croprow: a mission agent must not be restarted always"):
+        _mission("always")
+
+
+def test_a_restart_is_numbered_for_the_program_to_know() -> None:
+    sup = _mission()
+    assert [s.restart for s in sup.start_all(0.0)] == [0]
+    sup.started("croprow", 0.0)
+    when = sup.exited("croprow", -9, 1.0)
+    assert when is not None
+    assert [s.restart for s in sup.due(when)] == [1]
+
+
+def test_the_vehicle_agent_is_stopped_after_every_agent_has_exited() -> None:
+    progs = [Program("vehicle", ("v",), stop_last=True), Program("croprow", ("c",), "never",
+             mission=True), Program("ndvi", ("n",))]  # fmt: skip
+    sup = Supervisor(progs, BACKOFF)
+    _start(sup, 0.0)
+    assert sup.shutdown() == ["ndvi", "croprow"]
+    assert sup.to_stop() == []  # told once
+    sup.exited("ndvi", 0, 1.0)
+    assert sup.to_stop() == []  # croprow still hands over
+    sup.exited("croprow", 3, 2.0)
+    assert sup.to_stop() == ["vehicle"]
+    assert sup.to_stop() == []
+    sup.exited("vehicle", 0, 3.0)
+    assert sup.finished()
+
+
+def test_with_no_agent_running_the_vehicle_agent_is_stopped_at_once() -> None:
+    sup = Supervisor([Program("vehicle", ("v",), stop_last=True), Program("x", ("x",), "never")])
+    _start(sup, 0.0)
+    sup.exited("x", 0, 1.0)
+    assert sup.shutdown() == ["vehicle"]

@@ -95,7 +95,8 @@ def test_role_rules(node: Node, message: str, flow: acl.Flow, key: str, verdict:
 def test_the_agent_default_grant_cannot_arm_or_take_off() -> None:
     node = make_node("croprow-1", "agent")
     assert node.commands == DEFAULT_AGENT_COMMANDS
-    for name in ("arm", "disarm", "takeoff", "set_mode", "mission_start", "stop_agents"):
+    for name in ("arm", "disarm", "takeoff", "set_mode", "mission_start", "stop_agents",
+                 "start_mission"):  # fmt: skip
         assert not allowed(node, "put", "ingress", keys.cmd("1", name)), name
     assert make_node("vehicle-7", "vehicle").vehicle == "7"
 

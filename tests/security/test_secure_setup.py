@@ -58,6 +58,22 @@ def test_an_agent_arm_is_dropped_without_logins_too(
     assert observer.state("1") == before
 
 
+def test_only_the_operator_may_start_a_mission(secure: SecureFleet, observer: Observer) -> None:
+    with secure.session("croprow") as zs:  # a mission agent may not start itself
+        cmd = Command(id="self-start", source="croprow", args={})
+        zs.put(keys.cmd("1", "start_mission"), messages.encode(cmd),
+               congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
+        assert list(zs.get(keys.state("1"), timeout=5))
+    observer.barrier("1")
+    assert observer.acks_of({"self-start"}) == []
+    done = run_uav("send", "1", "start_mission", "--json", *secure.cli_args("operator"))
+    assert done.returncode == 0, done.stderr
+    start = json.loads(done.stdout)
+    assert start["status"] == "done"
+    status = observer.client.state("1").status
+    assert status.mission_start == start["id"]
+
+
 def test_uav_run_restarts_a_killed_vehicle_agent(secure: SecureFleet, observer: Observer) -> None:
     run = secure.procs["run"]
     run.wait_for(r"\[watch\] \+ vehicle 2")  # the watcher runs with the viewer's certificate
