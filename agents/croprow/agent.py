@@ -83,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
             name=args.name,
             priority=args.priority,
             stop_when_landed=False,
+            args=args,
         )
         lifecycle.stop_on_signals(rt)
         loop = CropRowLoop(rt, source, args)
