@@ -80,13 +80,17 @@ class StartGate:
         self._camera_why = why_not
 
     def tick(self, now: float) -> list[GateChange]:
-        if self.phase == "camera":
-            if not self._camera_why:
-                self._go(f"{self._start}: the camera is live")
-            elif now - self._camera_since >= self.camera_wait_s:
-                wait = f"{self.camera_wait_s:g} s ({self._camera_why})"
-                self._wait(f"{self._start} refused: no good camera frame in {wait}; not taking off")
+        self._check_camera(now)
         return self._drain()
+
+    def _check_camera(self, now: float) -> None:
+        if self.phase != "camera":
+            return
+        if not self._camera_why:
+            self._go(f"{self._start}: the camera is live")
+        elif now - self._camera_since >= self.camera_wait_s:
+            wait = f"{self.camera_wait_s:g} s ({self._camera_why})"
+            self._wait(f"{self._start} refused: no good camera frame in {wait}; not taking off")
 
     def _take(self, start: str, now: float) -> None:
         self._start = start
@@ -96,7 +100,7 @@ class StartGate:
             self._camera_since = now
             self.phase = "camera"
             self._out.append(GateChange("waiting for camera", f"{start}: {self._camera_why}"))
-            self.tick(now)
+            self._check_camera(now)
         else:
             self._go(start)
 
