@@ -84,7 +84,7 @@ def _step(rt: Any, name: str, cmd_args: dict[str, Any], timeout_s: float = 120.0
     ack: Ack | None = handle.ack
     status, detail = (ack.status, ack.detail) if ack else ("timeout", f"no ack in {timeout_s:g} s")
     print(f"{name} {status} {detail}", flush=True)
-    rt.publish_state(name, f"{status}: {detail}")
+    rt.publish_state(name, f"{status}: {detail}" if detail else status)
     return status == "done"
 
 

@@ -95,6 +95,10 @@ echo "== croprow-1 may not arm: the router drops it, the vehicle never sees it"
 if as croprow-1 send 1 arm --source croprow-1 --timeout 2; then
   echo "secure-fleet: croprow-1 armed vehicle 1: access control is not working" >&2; exit 1
 fi
+echo "== croprow-1 may not start a mission: only the operator may"
+if as croprow-1 send 1 start_mission --source croprow-1 --timeout 2; then
+  echo "secure-fleet: croprow-1 started a mission: access control is not working" >&2; exit 1
+fi
 echo "== a node without a certificate cannot connect"
 if "$UAV" ls --connect "$EP" 2>/dev/null; then
   echo "secure-fleet: a node without a certificate connected" >&2; exit 1
@@ -104,6 +108,11 @@ if ((CHECK)); then
   exit 0
 fi
 
-echo "== the circle agent flies vehicle 1 (logs in $WORK); Ctrl-C stops everything"
-as circle-1 agent circle --vehicle 1 --radius 5 --alt 5 || true
-as viewer ls --watch
+echo "== the circle agent waits for the operator's start, then flies vehicle 1 (logs in $WORK)"
+as circle-1 agent circle --vehicle 1 --radius 5 --alt 5 >"$WORK/circle-1.log" 2>&1 &
+PIDS+=($!)
+wait_for "$WORK/circle-1.log" "waiting for start"
+as viewer ls                                          # circle-1 (vehicle 1): waiting for start
+as operator send 1 start_mission agent=circle-1
+echo "== Ctrl-C stops everything (the circle agent hands over with RTL if still flying)"
+as viewer ls --watch                                  # its states as it flies
