@@ -1,7 +1,7 @@
 """When a mission agent may take off: an explicit start, a vehicle ready, a live camera.
 
-Theory of operation. The gate waits for the vehicle's first status (WAIT_VEHICLE), then
-for a start (WAIT_START). A start is ``--start now`` on the command line (honoured at
+Theory of operation. The gate waits for the vehicle (its first status saying the
+autopilot link is up), then for a start. A start is ``--start now`` on the command line (honoured at
 once, on the first run only: the shell passes ``start_now=False`` to a restarted agent),
 or a ``start_mission`` command the vehicle agent accepted, which shows on its status as a
 new ``mission_start`` id naming this agent (by name or kind) or any. The id seen in the
@@ -46,6 +46,7 @@ class StartGate:
     camera_wait_s: float = 5.0
     phase: Phase = "vehicle"
     _seen: str | None = None  # the status's mission_start as last seen (None: no status yet)
+    _baseline: str = ""  # ... in the first status: stale
     _status: Status | None = None
     _start: str = ""  # the start being taken: "--start now" or "start_mission <id>"
     _camera_since: float = 0.0
@@ -62,18 +63,31 @@ class StartGate:
     def on_status(self, status: Status, now: float) -> list[GateChange]:
         """A status sample of the vehicle (the latest: a missed one loses no start)."""
         first, self._status = self._seen is None, status
+        if first:
+            self._baseline = status.mission_start
         changed = not first and status.mission_start not in ("", self._seen)
         self._seen = status.mission_start
         ours = status.mission_start_agent in ("", self.name, self.kind)
-        if first and self.start_now:
-            self._take("--start now", now)
+        if self.phase == "vehicle" and status.link == "ok":
+            self._vehicle_ready(now, ours)
         elif first:
-            stale = status.mission_start
-            why = f"start {stale} came before this agent: stale, ignored" if stale else ""
-            self._wait(why or "send start_mission to this vehicle to fly the mission")
+            self._out.append(GateChange("waiting for the vehicle", "its autopilot link is down"))
         elif changed and ours and self.phase == "start":
             self._take(f"start_mission {status.mission_start}", now)
         return self.tick(now)
+
+    def _vehicle_ready(self, now: float, ours: bool) -> None:
+        """The vehicle's link is up: judge ``--start now``, or say what the agent waits for
+        (a start that came after the agent, while the link was down, counts)."""
+        start = self._seen or ""
+        if self.start_now:
+            self._take("--start now", now)
+        elif start not in ("", self._baseline) and ours:
+            self._take(f"start_mission {start}", now)
+        elif start:
+            self._wait(f"start {start} came before this agent: stale, ignored")
+        else:
+            self._wait("send start_mission to this vehicle to fly the mission")
 
     def on_camera(self, why_not: str) -> None:
         """Why the camera is not live ("" while it is: a good frame within its window)."""

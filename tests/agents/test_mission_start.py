@@ -70,11 +70,29 @@ def test_start_now_goes_at_the_first_status() -> None:
     assert (g.go, out[-1].detail) == (True, "--start now")
 
 
+def test_it_waits_for_the_autopilot_link_before_judging_a_start() -> None:
+    g = gate(start_now=True)
+    g.tick(0.0)
+    out = g.on_status(status("old", link="lost"), 0.0)
+    assert [(c.state, c.detail) for c in out] == [
+        ("waiting for the vehicle", "its autopilot link is down")
+    ]
+    assert g.on_status(status("old", link="lost"), 1.0) == []
+    assert g.on_status(status("old"), 2.0)[-1].detail == "--start now"
+    assert g.go
+    g = gate()  # a start that came after the agent while the link was down counts
+    g.on_status(status("old", link="lost"), 0.0)
+    g.on_status(status("new", link="lost"), 1.0)
+    assert g.on_status(status("new"), 2.0)[-1].detail == "start_mission new"
+    g = gate()
+    g.on_status(status("old", link="lost"), 0.0)
+    assert "stale" in g.on_status(status("old"), 1.0)[-1].detail
+
+
 def test_a_start_is_refused_unless_the_vehicle_is_on_the_ground_disarmed_with_its_link() -> None:
     for fields, why in (
         ({"landed": False, "armed": True, "mode": "RTL"}, "the vehicle is in the air (RTL)"),
         ({"armed": True}, "the vehicle is armed (GUIDED)"),
-        ({"link": "lost"}, "the vehicle's autopilot link is down"),
     ):
         g = gate(start_now=True)
         out = g.on_status(status(**fields), 0.0)
@@ -85,6 +103,10 @@ def test_a_start_is_refused_unless_the_vehicle_is_on_the_ground_disarmed_with_it
         assert not g.go
         g.on_status(status("s-2"), 2.0)  # a new start is taken
         assert g.go
+    g = gate()
+    g.on_status(status(), 0.0)
+    out = g.on_status(status("s-1", link="lost"), 1.0)  # the link dropped meanwhile
+    assert out[-1].detail.startswith("start_mission s-1 refused: the vehicle's autopilot link")
 
 
 def test_the_camera_must_be_live_within_camera_wait_s() -> None:
