@@ -116,8 +116,10 @@ def hand_over(rt: AgentRuntime, send: bool = True) -> tuple[bool, str]:
             return True, "handed over: RTL under way, the vehicle flies it on"
         ack: Ack | None = handle.ack
         if ack is not None:
-            done = ack.status == "done"
-            return done, f"rtl {ack.status}: {ack.detail or 'landed'}"
+            other = status.controller if status is not None else ""
+            if ack.status != "done" and other not in ("", rt.name):
+                return True, f"{other} is in control: nothing to hand over ({ack.detail})"
+            return ack.status == "done", f"rtl {ack.status}: {ack.detail or 'landed'}"
         time.sleep(POLL_S)
     return False, (f"rtl did not start within {HANDOVER_S:g} s: the vehicle's controller-loss "
                    "rule takes over (hold, then RTL)")  # fmt: skip
