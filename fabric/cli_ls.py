@@ -1,9 +1,14 @@
-"""`uav ls`: the vehicles and agents online (liveliness), once or as they change.
+"""`uav ls`: the fleet, the vehicles and agents online (liveliness), once or as they change.
+
+Once, it also asks every vehicle agent's state (:func:`fabric.presence.answers`): a vehicle
+id answered by two agents, or whose agent reports a conflict, is listed under
+``conflict``. ``--watch`` prints the fleet, then each change, conflicts included (from the
+vehicles' ``status``).
 
 With each agent online, what it says it is doing: the latest state it published on
 ``uav/<id>/data/<kind>/state`` (a mission agent's "waiting for start", say). Agents repeat
 their state while it lasts (``agents.runtime``), so the listing waits for them, up to
-``--timeout``.
+``--timeout``; ``--watch`` prints each change of an agent's state.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -18,9 +24,9 @@ from typing import Any
 
 import zenoh
 
-from fabric import discovery, keys, messages, session
-from fabric.errors import DecodeError, InvalidKeyError
-from fabric.messages import AgentStatus
+from fabric import discovery, keys, messages, presence, session
+from fabric.errors import DecodeError, FabricError, InvalidKeyError
+from fabric.messages import AgentStatus, Status
 
 
 def add_parser(sub: Any) -> None:
@@ -52,12 +58,9 @@ class AgentStates:
     def _on(self, sample: zenoh.Sample) -> None:
         try:
             status = messages.decode(sample.payload.to_bytes(), AgentStatus)
-        except DecodeError:
-            return
-        try:
             keys.validate_id(status.agent, "agent name")
-        except InvalidKeyError:
-            return  # not an agent name: nothing to list it under
+        except (DecodeError, InvalidKeyError):
+            return  # not an agent's state: nothing to list it under
         with self._cond:
             old = self.latest.get(status.agent)
             self.latest[status.agent] = status
@@ -81,16 +84,38 @@ class AgentStates:
         self._sub.undeclare()
 
 
-def _print(vehicles: list[str], agents: list[str], states: dict[str, Any], as_json: bool) -> None:
+def conflicts(found: list[presence.Answer]) -> dict[str, str]:
+    """vehicle id -> why it is in conflict: two agents answer for it, or its agent says so."""
+    by_vehicle: dict[str, list[presence.Answer]] = {}
+    for answer in found:
+        by_vehicle.setdefault(answer.vehicle, []).append(answer)
+    out: dict[str, str] = {}
+    for vehicle, answers in sorted(by_vehicle.items()):
+        if len(answers) > 1:
+            who = ", ".join(presence.describe(a.identity) for a in answers)
+            out[vehicle] = f"{len(answers)} vehicle agents answer: {who}"
+        elif answers[0].conflict:
+            out[vehicle] = answers[0].conflict
+    return out
+
+
+def _print(fleet: str, online: tuple[list[str], list[str]], clash: dict[str, str],
+           states: dict[str, dict[str, str]], as_json: bool) -> None:  # fmt: skip
+    vehicles, agents = online
     if as_json:
-        print(json.dumps({"vehicles": vehicles, "agents": agents, "states": states}), flush=True)
+        listing = {"fleet": fleet, "vehicles": vehicles, "agents": agents, "conflicts": clash,
+                   "states": states}  # fmt: skip
+        print(json.dumps(listing), flush=True)
         return
+    print(f"fleet:    {fleet}")
     print(f"vehicles: {' '.join(vehicles) or '-'}")
-    lines = [f"agents:   {' '.join(agents) or '-'}"]
+    print(f"agents:   {' '.join(agents) or '-'}")
     for name, st in states.items():
         detail = f": {st['detail']}" if st["detail"] else ""
-        lines.append(f"  {name} (vehicle {st['vehicle']}): {st['state']}{detail}")
-    print("\n".join(lines), flush=True)
+        print(f"  {name} (vehicle {st['vehicle']}): {st['state']}{detail}")
+    for vehicle, why in clash.items():
+        print(f"conflict: vehicle {vehicle}: {why}")
+    sys.stdout.flush()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,32 +124,59 @@ def run(args: argparse.Namespace) -> int:
         if not args.watch:
             deadline = time.monotonic() + args.timeout
             states = AgentStates(zs)
-            vehicles, agents = discovery.snapshot(zs, args.timeout)
-            states.wait_for(agents, deadline)
-            _print(vehicles, agents, states.of(agents), args.json)
+            online = discovery.snapshot(zs, args.timeout)
+            clash = conflicts(presence.answers(zs, timeout_s=args.timeout))
+            states.wait_for(online[1], deadline)
+            _print(profile.fleet, online, clash, states.of(online[1]), args.json)
             states.close()
             return 0
         stop = threading.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
-
-        def changed(kind: str, name: str, online: bool) -> None:
-            if args.json:
-                print(json.dumps({"kind": kind, "name": name, "online": online}), flush=True)
-            else:
-                print(f"{'+' if online else '-'} {kind} {name}", flush=True)
-
-        def state(st: AgentStatus) -> None:
-            state, detail = _printable(st.state, 64), _printable(st.detail)
-            if args.json:
-                print(json.dumps({"kind": "agent", "name": st.agent, "state": state,
-                                  "detail": detail}), flush=True)  # fmt: skip
-            else:
-                print(f"~ agent {st.agent}: {state}{': ' + detail if detail else ''}", flush=True)
-
-        directory = discovery.Directory(zs, changed)
-        states = AgentStates(zs, state)
-        stop.wait()
-        states.close()
-        directory.close()
+        _watch(zs, profile.fleet, args.json, stop)
     return 0
+
+
+def _watch(zs: zenoh.Session, fleet: str, as_json: bool, stop: threading.Event) -> None:
+    """Print the fleet, then every change: online/offline, a conflict starting or ending
+    (from the vehicles' status)."""
+    print(json.dumps({"fleet": fleet}) if as_json else f"fleet {fleet}", flush=True)
+
+    def changed(kind: str, name: str, online: bool) -> None:
+        if as_json:
+            print(json.dumps({"kind": kind, "name": name, "online": online}), flush=True)
+        else:
+            print(f"{'+' if online else '-'} {kind} {name}", flush=True)
+
+    in_conflict: set[str] = set()
+
+    def on_status(sample: zenoh.Sample) -> None:
+        try:
+            vehicle = keys.parse(str(sample.key_expr)).vehicle
+            text = messages.decode(sample.payload.to_bytes(), Status).conflict
+        except FabricError:
+            return
+        if bool(text) == (vehicle in in_conflict):
+            return
+        (in_conflict.add if text else in_conflict.discard)(vehicle)
+        if as_json:
+            print(json.dumps({"kind": "conflict", "name": vehicle, "conflict": text}), flush=True)
+        else:
+            print(f"! vehicle {vehicle} " + (f"conflict: {text}" if text else "conflict ended"),
+                  flush=True)  # fmt: skip
+
+    def on_state(st: AgentStatus) -> None:
+        state, detail = _printable(st.state, 64), _printable(st.detail)
+        if as_json:
+            print(json.dumps({"kind": "agent", "name": st.agent, "state": state,
+                              "detail": detail}), flush=True)  # fmt: skip
+        else:
+            print(f"~ agent {st.agent}: {state}{': ' + detail if detail else ''}", flush=True)
+
+    directory = discovery.Directory(zs, changed)
+    statuses = zs.declare_subscriber(keys.telemetry(keys.ALL, "status"), on_status)
+    states = AgentStates(zs, on_state)
+    stop.wait()
+    states.close()
+    statuses.undeclare()
+    directory.close()
