@@ -151,6 +151,7 @@ def test_uav_ls_and_send(router: str, responder: Proc) -> None:
         "vehicles": ["1", "2"],
         "agents": [],
         "conflicts": {},
+        "states": {},
     }
 
     done = run_uav("send", "1", "takeoff", "alt_m=10", "--json", *conn)
