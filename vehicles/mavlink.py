@@ -19,11 +19,14 @@ pymavlink so a dialect update cannot silently change them.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 from typing import Any, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as _dialect
+
+from vehicles.signature import SigningState, Verdict
 
 Message: TypeAlias = Any
 """A decoded pymavlink message: ``get_type()``, ``get_srcSystem()``, fields as attributes."""
@@ -51,6 +54,8 @@ class MsgId(IntEnum):
     PARAM_REQUEST_LIST = 21
     PARAM_VALUE = 22
     PARAM_SET = 23
+    RADIO_STATUS = 109
+    RADIO = 166
     GPS_RAW_INT = 24
     ATTITUDE = 30
     LOCAL_POSITION_NED = 32
@@ -82,6 +87,7 @@ class MsgId(IntEnum):
     MESSAGE_INTERVAL = 244
     EXTENDED_SYS_STATE = 245
     STATUSTEXT = 253
+    SETUP_SIGNING = 256
     GIMBAL_DEVICE_ATTITUDE_STATUS = 285
 
 
@@ -127,6 +133,21 @@ class MavResult(IntEnum):
     IN_PROGRESS = 5
     COMMAND_LONG_ONLY = 7
     COMMAND_INT_ONLY = 8
+
+
+class MavParamType(IntEnum):
+    """MAV_PARAM_TYPE of PARAM_VALUE (ArduPilot uses the four types of its AP_Param)."""
+
+    UINT8 = 1
+    INT8 = 2
+    UINT16 = 3
+    INT16 = 4
+    UINT32 = 5
+    INT32 = 6
+    UINT64 = 7
+    INT64 = 8
+    REAL32 = 9
+    REAL64 = 10
 
 
 class MavFrame(IntEnum):
@@ -368,6 +389,7 @@ class CodecStats:
     bad_frames: int = 0
     garbage_bytes: int = 0
     unknown_messages: int = 0
+    signature_rejected: int = 0  # unsigned, badly signed or replayed, once verifying
 
 
 @dataclass(frozen=True)
@@ -506,6 +528,17 @@ def raw_bytes(msg: Message) -> bytes:
     return bytes(msg.get_msgbuf())
 
 
+def _accept_none(_msgid: int) -> bool:
+    return False
+
+
+def _flag_signed(frame: bytes, crc_extra: bytes) -> bytes:
+    """An unsigned MAVLink 2 frame with the signed flag set and its CRC redone."""
+    body = bytearray(frame[:-_CRC_LEN])
+    body[2] |= _IFLAG_SIGNED
+    return bytes(body) + _CRC.pack(_crc(bytes(body[1:]) + crc_extra))
+
+
 def _message_id_of(frame: bytearray) -> int:
     if frame[0] == _STX_V2:
         return frame[7] | frame[8] << 8 | frame[9] << 16
@@ -533,6 +566,21 @@ class Codec:
         self._mav = _dialect.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self._buf = bytearray()
         self.stats = CodecStats()
+        self.signing: SigningState | None = None  # signs what it encodes
+        self._verifier: SigningState | None = None
+        self._accept_unsigned: Callable[[int], bool] = _accept_none
+
+    def sign_with(self, signing: SigningState | None) -> None:
+        """Sign every frame encoded from now on with ``signing`` (None: stop)."""
+        self.signing = signing
+
+    def verify_with(
+        self, signing: SigningState | None, accept_unsigned: Callable[[int], bool] | None = None
+    ) -> None:
+        """Drop frames ``signing`` does not verify (unsigned, forged, replayed or old),
+        except those of message ids ``accept_unsigned`` lets through. None: accept all."""
+        self._verifier = signing
+        self._accept_unsigned = accept_unsigned or _accept_none
 
     @property
     def src_system(self) -> int:
@@ -553,16 +601,22 @@ class Codec:
         packer = _packers.get(type(msg), _MISSING)
         if packer is _MISSING:
             packer = _packer(type(msg))
+        signing = self.signing
         if packer is None:
             frame: bytes = msg.pack(mav)
+            if signing is not None:
+                frame = signing.sign(_flag_signed(frame, bytes((msg.crc_extra,))))
         else:
             payload = packer.payload.pack(*[getattr(msg, f) for f in packer.fields])
             payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trims trailing zeros
             msgid = packer.msgid
-            head = _HEADER.pack(_STX_V2, len(payload), 0, 0, mav.seq, mav.srcSystem,
+            flags = _IFLAG_SIGNED if signing is not None else 0
+            head = _HEADER.pack(_STX_V2, len(payload), flags, 0, mav.seq, mav.srcSystem,
                                 mav.srcComponent, msgid & 0xFFFF, msgid >> 16)  # fmt: skip
             body = head + payload
             frame = body + _CRC.pack(_crc(body[1:] + packer.crc_extra))
+            if signing is not None:
+                frame = signing.sign(frame)
         mav.seq = (mav.seq + 1) % 256
         return frame
 
@@ -587,8 +641,22 @@ class Codec:
                 del self._buf[0]
                 continue
             del self._buf[:frame_len]
+            if self._verifier is not None and not self._verified(frame, msg):
+                self.stats.signature_rejected += 1
+                continue
             self.stats.messages += 1
             out.append(msg)
+
+    def _verified(self, frame: bytearray, msg: Message) -> bool:
+        """ArduPilot's rule: a good signature, else a message the link takes unsigned."""
+        assert self._verifier is not None
+        signed = frame[0] == _STX_V2 and frame[2] & _IFLAG_SIGNED
+        if signed:
+            verdict = self._verifier.check(bytes(frame), frame[5], frame[6])
+        else:
+            verdict = Verdict.UNSIGNED
+            self._verifier.note(verdict)
+        return verdict == Verdict.OK or self._accept_unsigned(int(msg.get_msgId()))
 
     def _resync(self) -> bool:
         """Waiting on a frame that may be a false start: is a whole valid one behind it?

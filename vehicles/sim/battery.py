@@ -21,6 +21,7 @@ class Battery:
         self.energy_wh = 0.0
         self.current_a = 0.0
         self.level: Level = "ok"
+        self._below_s = {"low": 0.0, "critical": 0.0}  # time under BATT_LOW/CRT_VOLT
 
     @property
     def remaining_pct(self) -> float:
@@ -43,15 +44,30 @@ class Battery:
             self.current_a = self.cfg.hover_current_a * (0.6 + 0.8 * throttle)
         self.consumed_mah += self.current_a * dt / 3.6
         self.energy_wh += self.current_a * self.voltage_v * dt / 3600.0
-        pct = self.remaining_pct
         level: Level = "ok"
-        if pct <= self.cfg.battery_critical_pct:
+        if self._reached("critical", dt):
             level = "critical"
-        elif pct <= self.cfg.battery_low_pct:
+        elif self._reached("low", dt):
             level = "low"
         worse = _RANK[level] > _RANK[self.level]
         self.level = level if worse else self.level
         return level if worse else None
 
 
+    def _reached(self, level: Literal["low", "critical"], dt: float) -> bool:
+        """AP_BattMonitor: the remaining capacity at or under BATT_*_MAH, or the voltage
+        under BATT_*_VOLT for BATT_LOW_TIMER seconds; a threshold of 0 is off."""
+        c = self.cfg
+        pct, volt = (
+            (c.battery_low_pct, c.battery_low_volt)
+            if level == "low"
+            else (c.battery_critical_pct, c.battery_critical_volt)
+        )
+        below = volt > 0 and self.voltage_v < volt
+        self._below_s[level] = self._below_s[level] + dt if below else 0.0
+        by_volt = below and self._below_s[level] >= c.battery_low_timer_s
+        return (pct > 0 and self.remaining_pct <= pct) or by_volt
+
+
 _RANK = {"ok": 0, "low": 1, "critical": 2}
+

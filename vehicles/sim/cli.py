@@ -86,6 +86,13 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gust", type=float, default=0.0, help="gust std dev, m/s")
     p.add_argument("--gps-noise", type=float, default=0.0, help="GPS error std dev, m")
     p.add_argument("--port-file", type=Path, help="also write the endpoints as JSON here")
+    p.add_argument(
+        "--mavlink-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing secret (hex, as `uav certs mavlink-key` writes it): every "
+        "link signs and drops unsigned messages, as ArduPilot keyed by SETUP_SIGNING",
+    )
     cam = p.add_argument_group("simulated camera (needs a zenoh session)")
     cam.add_argument(
         "--camera-hz",
@@ -152,6 +159,7 @@ def _configs(args: argparse.Namespace) -> list[Any]:
     if len(fields) not in (0, 1, args.count):
         raise SimError(f"--field given {len(fields)} times: give it once or {args.count} times")
     base = Home(*args.home) if args.home else Home()
+    key = _mavlink_key(args.mavlink_key)
     configs = []
     for i in range(args.count):
         lat, lon = offset_to_latlon(base.lat_deg, base.lon_deg, 0.0, i * args.spacing)
@@ -169,9 +177,21 @@ def _configs(args: argparse.Namespace) -> list[Any]:
                 gps_noise_m=args.gps_noise,
                 epoch_s=time.time(),
                 field_spec=fields[i if len(fields) > 1 else 0] if fields else None,
+                mavlink_key=key,
             )
         )
     return configs
+
+
+def _mavlink_key(path: Path | None) -> bytes | None:
+    from fabric.signing import SignatureError, read_key  # noqa: PLC0415
+
+    if path is None:
+        return None
+    try:
+        return read_key(path)
+    except SignatureError as exc:
+        raise SimError(f"--mavlink-key: {exc}") from None
 
 
 def _write_port_file(path: Path, lines: list[dict[str, Any]]) -> None:

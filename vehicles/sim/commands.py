@@ -145,7 +145,9 @@ def _arm_disarm(v: Craft, a: Args, now: float) -> Result:
         if v.armed:
             return _OK
         force = a.p2 == FORCE_ARM_MAGIC
-        failure = arming_failure(v.ctl.mode, v.ahrs_ready, v.position_ok, v.failsafe, force)
+        failure = arming_failure(
+            v.ctl.mode, v.ahrs_ready, v.position_ok, v.failsafe, force, v.cfg.arming_skip
+        )
         if failure is not None:
             v.text(Severity.CRITICAL, failure)
             return MavResult.FAILED, []

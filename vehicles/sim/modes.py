@@ -63,6 +63,22 @@ class FlightController:
         c = self.cfg
         return Speeds(c.speed_xy_m_s, c.speed_up_m_s, c.speed_down_m_s)
 
+    def rtl_speeds(self) -> Speeds:
+        """RTL returns at RTL_SPEED_MS, or WP_SPD when that is 0."""
+        c = self.cfg
+        xy = c.rtl_speed_m_s if c.rtl_speed_m_s > 0 else c.speed_xy_m_s
+        return Speeds(xy, c.speed_up_m_s, c.speed_down_m_s)
+
+    def reconfigure(self, cfg: VehicleConfig) -> None:
+        """New parameters: speeds follow them unless a DO_CHANGE_SPEED set others (as
+        AC_WPNav picks up a changed WP_SPD in flight)."""
+        was = (self.default_speeds(), self.rtl_speeds())
+        self.cfg = cfg
+        if self.speeds == was[0]:
+            self.speeds = self.rtl_speeds() if self.mode == CopterMode.RTL else self.default_speeds()
+        elif self.speeds == was[1]:
+            self.speeds = self.rtl_speeds()
+
     @property
     def taking_off(self) -> bool:
         return self.task is not None and self.task.taking_off
@@ -84,6 +100,8 @@ class FlightController:
         self.mode = mode
         if mode in (CopterMode.GUIDED, CopterMode.AUTO):
             self.speeds = self.default_speeds()
+        elif mode == CopterMode.RTL:
+            self.speeds = self.rtl_speeds()
         if self.land_complete:
             self.set_task(None)
             return
@@ -107,9 +125,10 @@ class FlightController:
         return (n + vn * k, e + ve * k, d)
 
     def rtl_legs(self, airframe: Airframe) -> list[Task]:
-        """RTL: climb to RTL_ALT (or stay higher), return home, loiter, land."""
+        """RTL: climb to RTL_ALT_M, at least RTL_CLIMB_MIN_M (or stay higher), return
+        home, loiter RTL_LOIT_TIME, land."""
         n, e, d = airframe.est_ned
-        down = min(d, -self.cfg.rtl_alt_m)
+        down = min(d - self.cfg.rtl_climb_min_m, -self.cfg.rtl_alt_m)
         hn, he = self.home_ne
         legs: list[Task] = [
             GoTo(point=(n, e, down), radius_m=0.3),

@@ -13,7 +13,10 @@ Links are numbered 0..2 (SITL's serial ports at base, +2, +3). Each keeps its co
 (sequence numbers), its stream intervals and whether it is active (has sent us a valid
 message): broadcast messages from one active link are forwarded to the others, as
 ArduPilot's MAVLink routing does. Commands are in ``vehicles.sim.commands``, guided
-targets in ``vehicles.sim.guided``, message building in ``vehicles.sim.telemetry``.
+targets in ``vehicles.sim.guided``, message building in ``vehicles.sim.telemetry``, the
+parameter protocol in ``vehicles.sim.params`` (a PARAM_SET swaps in the config built from
+the parameters: :meth:`SimVehicle.set_config`), MAVLink 2 signing in
+``vehicles.sim.keyring``.
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ from vehicles.mavlink import (
     raw_bytes,
 )
 from vehicles.sim import commands, guided, telemetry
+from vehicles.sim.keyring import Keyring
+from vehicles.sim.params import PARAM_MESSAGES, ParamServer, ParamStore
 from vehicles.sim.auto import Current, DoCommand, Finished, MissionRunner, Note, Reached, Text
 from vehicles.sim.battery import Battery
 from vehicles.sim.config import VehicleConfig
@@ -90,12 +95,7 @@ class SimVehicle:
         self.home = (cfg.home.lat_deg, cfg.home.lon_deg, cfg.home.alt_m)
         self.home_set = False
         self.airframe = Airframe(
-            Limits(
-                cfg.accel_xy_m_s2,
-                cfg.accel_z_m_s2,
-                cfg.response_s,
-                math.radians(cfg.yaw_rate_max_deg_s),
-            ),
+            _limits(cfg),
             random.Random(cfg.seed * 1000 + cfg.sysid),
             (cfg.wind_n_m_s, cfg.wind_e_m_s),
             cfg.gust_m_s,
@@ -113,6 +113,10 @@ class SimVehicle:
         self.gimbal_pitch_deg = 0.0
         self.gimbal_yaw_deg = 0.0
         self.links = [Link(Codec(cfg.sysid, MAV_COMP_ID_AUTOPILOT1)) for _ in range(LINKS)]
+        self.params = ParamServer(ParamStore(cfg))
+        self.keyring = Keyring(self.links)
+        if cfg.mavlink_key is not None:
+            self.keyring.install(cfg.mavlink_key, 0)
         self.counters = Counters()
         self.history = PoseHistory()
         self._mode_set_early = False
@@ -149,6 +153,7 @@ class SimVehicle:
         """The simulated time at which :meth:`tick` next has work to do."""
         deadlines = [link.streams.next_deadline() for link in self.links if link.connected]
         deadlines.append(self.mission.next_deadline())
+        deadlines.append(self.params.next_deadline())
         if self.busy:
             deadlines.append(self.sim_time + self.cfg.physics_dt_s)
         for at in self._boot_deadlines():
@@ -181,6 +186,7 @@ class SimVehicle:
         self._advance(now)
         self.links[link].connected = False
         self.links[link].active = False
+        self.params.drop(link)
 
     def handle_bytes(self, link: int, data: bytes, now: float) -> list[Send]:
         """Bytes arrived on ``link``; garbage is counted by the codec and dropped."""
@@ -200,6 +206,9 @@ class SimVehicle:
         self._advance(now)
         for reply in self.mission.tick(now):
             self.send(reply[0], reply[1])
+        for param_link, value in self.params.due(now):
+            if param_link is not None:
+                self.send(param_link, value)
         built: dict[int, Message | None] = {}
         for index, link in enumerate(self.links):
             if not link.connected:
@@ -276,6 +285,10 @@ class SimVehicle:
             self.links[link].streams.set_stream(msg.req_stream_id, rate, now)
         elif kind in _MISSION_TYPES:
             self._handle_mission(link, msg, now)
+        elif kind in PARAM_MESSAGES:
+            self._handle_param(link, msg, now)
+        elif kind == "SETUP_SIGNING":
+            self.keyring.setup_signing(link, msg.secret_key, msg.initial_timestamp)
         elif kind != "HEARTBEAT":
             self.counters.unhandled += 1
 
@@ -287,6 +300,25 @@ class SimVehicle:
             self.broadcast(telemetry.mission_current(self))
             if self.runner.running and msg.get_type() == "MISSION_SET_CURRENT":
                 self._notes(self.runner.start(self.ctl, self.airframe))
+
+    def _handle_param(self, link: int, msg: Message, now: float) -> None:
+        replies, changed = self.params.handle(link, msg, now)
+        if changed:
+            self.set_config(self.params.store.config(self.cfg))
+        for reply_link, reply in replies:
+            if reply_link is not None:
+                self.send(reply_link, reply)
+                continue
+            for index, other in enumerate(self.links):  # to every active channel
+                if other.active or index == link:
+                    self.send(index, reply)
+
+    def set_config(self, cfg: VehicleConfig) -> None:
+        """New settings (from parameters): the parts that read them are told."""
+        self.cfg = cfg
+        self.ctl.reconfigure(cfg)
+        self.battery.cfg = cfg
+        self.airframe.limits = _limits(cfg)
 
     # ---- state changes used by the command handlers ---------------------------------
 
@@ -347,6 +379,7 @@ class SimVehicle:
     def _boot_events(self) -> None:
         if self.gps_fix and "gps" not in self._announced:
             self._announced.add("gps")
+            self.keyring.gps_time(self.cfg.epoch_s + self.boot_s)
             self.text(Severity.INFO, "GPS 1: detected u-blox")
         if self.boot_s >= self.cfg.ekf_delay_s and "ekf" not in self._announced:
             self._announced.add("ekf")
@@ -379,7 +412,12 @@ class SimVehicle:
 
     def _auto_disarm(self) -> None:
         """DISARM_DELAY: armed, on the ground and not taking off → disarm."""
-        if not self.armed or not self.ctl.land_complete or self.ctl.taking_off:
+        if (
+            not self.armed
+            or not self.ctl.land_complete
+            or self.ctl.taking_off
+            or self.cfg.disarm_delay_s <= 0
+        ):
             self._disarm_since = None
             return
         if self._disarm_since is None:
@@ -428,6 +466,12 @@ class SimVehicle:
             armed=self.armed,
             sprayer_on=self.sprayer_on,
         )
+
+
+def _limits(cfg: VehicleConfig) -> Limits:
+    return Limits(
+        cfg.accel_xy_m_s2, cfg.accel_z_m_s2, cfg.response_s, math.radians(cfg.yaw_rate_max_deg_s)
+    )
 
 
 __all__ = ["LINKS", "MsgId", "Send", "SimVehicle"]
