@@ -137,3 +137,16 @@ class LogArgs(Args, frozen=True):
 
 class StopAgentsArgs(Args, frozen=True):
     reason: Annotated[str, Meta(max_length=200)] = ""
+
+
+ParamName = Annotated[str, Meta(pattern=r"^[A-Z][A-Z0-9_]{0,15}$")]
+"""An ArduPilot parameter name: upper case, digits and underscores, at most 16 characters."""
+
+
+class GetParamArgs(Args, frozen=True):
+    name: ParamName
+
+
+class SetParamArgs(Args, frozen=True):
+    name: ParamName
+    value: Annotated[float, Meta(ge=-3.4e38, le=3.4e38)]  # a float32 (no NaN, no infinity)

@@ -1,12 +1,14 @@
-"""`uav certs init|issue|ls|remove|acl`: the fleet CA, node certificates, router rules."""
+"""`uav certs init|issue|ls|remove|acl|mavlink-key`: the fleet CA, node certificates,
+router rules, and MAVLink 2 signing secrets."""
 
 from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 from typing import Any
 
-from fabric import acl, certs, credentials
+from fabric import acl, certs, credentials, signing
 from fabric.authority import DEFAULT_AGENT_COMMANDS, DEFAULT_LISTEN, Authority
 from fabric.errors import FabricError
 
@@ -39,6 +41,11 @@ def add_parser(sub: Any) -> None:
     remove = verbs.add_parser("remove", help="forget a node: the router will deny it all")
     remove.add_argument("name")
     verbs.add_parser("acl", help="rewrite secure.json5 from nodes.json")
+    key = verbs.add_parser(
+        "mavlink-key",
+        help="a new MAVLink 2 signing secret for `uav vehicle|sim --mavlink-key` (32 bytes, hex)",
+    )
+    key.add_argument("out", metavar="OUT", help="file to write (refused if it exists)")
     parser.set_defaults(func=run)
 
 
@@ -102,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
     authority = Authority(args.dir)
     listen = tuple(args.listen or DEFAULT_LISTEN)
     verb = args.certs_command
+    if verb == "mavlink-key":
+        return _mavlink_key(Path(args.out))
     if verb == "init":
         node = authority.init(
             router=args.router, sans=args.san, days=args.days, listen=listen, logins=args.logins
@@ -134,6 +143,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {authority.render(listen=listen)}")
     else:  # pragma: no cover - argparse restricts the choices
         raise FabricError(f"unknown certs command {verb}")
+    return 0
+
+
+def _mavlink_key(out: Path) -> int:
+    """Write a fresh secret to ``out`` (owner-only); an existing file is kept: rekeying a
+    fleet is a decision, not a side effect."""
+    if out.exists():
+        raise FabricError(f"{out} exists: remove it first to make a new MAVLink key")
+    try:
+        signing.write_key(out, signing.new_key())
+    except OSError as exc:
+        raise FabricError(f"cannot write {out}: {exc.strerror}") from None
+    print(f"MAVLink signing key: {out} (give it to `uav vehicle --mavlink-key` and the GCS)")
     return 0
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+from pathlib import Path
 from typing import Any
 
 from fabric import session
@@ -22,6 +23,12 @@ def add_parser(sub: Any) -> None:
     parser.add_argument("--config", help="TOML or JSON config file; flags override it")
     parser.add_argument("--system-id", type=int, help="MAVLink system id (default: learn it)")
     parser.add_argument("--plugin", action="append", default=[], help="module adding commands")
+    parser.add_argument(
+        "--mavlink-key",
+        metavar="FILE",
+        help="MAVLink 2 signing secret (hex; `uav certs mavlink-key` makes one): the agent "
+        "keys the autopilot with SETUP_SIGNING and signs all it sends",
+    )
     parser.add_argument("--trace-executed", action="store_true", help=argparse.SUPPRESS)
     session.add_arguments(parser)
     parser.set_defaults(func=run)
@@ -33,8 +40,10 @@ def run(args: argparse.Namespace) -> int:
     from vehicles.agent.shell import VehicleAgent  # noqa: PLC0415
 
     try:
+        key_file = str(Path(args.mavlink_key).resolve()) if args.mavlink_key else None
         cfg = vconfig.load(args.config, id=args.id, autopilot=args.autopilot,
-                           system_id=args.system_id)  # fmt: skip
+                           system_id=args.system_id, mavlink_key_file=key_file,
+                           mavlink_key="" if key_file else None)  # fmt: skip
     except vconfig.ConfigFileError as exc:
         raise ConfigError(str(exc)) from None
     if args.plugin:

@@ -91,6 +91,10 @@ class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     spray_pwm: tuple[int, int] = (1000, 2000)
     plugins: list[str] = []
     log_path: str = ""  # flight log (JSON lines); "" = $XDG_STATE_HOME/uav-fabric/flight-<id>.log
+    # MAVLink 2 signing of the autopilot link: the 32-byte secret, hex, or a file holding
+    # it (relative to the config file's folder); "" = unsigned
+    mavlink_key: str = ""
+    mavlink_key_file: str = ""
 
 
 def replace(config: VehicleConfig, **changes: object) -> VehicleConfig:
@@ -107,7 +111,21 @@ def load(path: str | None, **overrides: object) -> VehicleConfig:
     except msgspec.ValidationError as exc:
         raise ConfigFileError(f"{path or 'flags'}: {exc}") from None
     base = Path(path).parent if path else Path.cwd()
+    config = replace(config, mavlink_key=_mavlink_key(config, base, path or "flags"))
     return replace(config, authority=resolve_keys(config.authority, base, path or "flags"))
+
+
+def _mavlink_key(config: VehicleConfig, base: Path, where: str) -> str:
+    """The MAVLink signing secret as hex (read from ``mavlink_key_file``), checked."""
+    text, what = config.mavlink_key, f"{where}: mavlink_key"
+    if config.mavlink_key_file and not text:
+        text, what = _read(str(base / config.mavlink_key_file)), config.mavlink_key_file
+    if not text:
+        return ""
+    try:
+        return signing.decode_key(text, what).hex()
+    except signing.SignatureError as exc:
+        raise ConfigFileError(str(exc)) from None
 
 
 def load_authority(path: str) -> Authority:

@@ -42,7 +42,7 @@ from fabric.discovery import Directory
 from fabric.endpoint import VehicleEndpoint, delivery
 from fabric.messages import AgentStatus, LogRecord, VehicleState
 from vehicles import mavlink as mav
-from vehicles.agent import registry
+from vehicles.agent import mavsigning, registry
 from vehicles.agent.commands import library
 from vehicles.agent.config import VehicleConfig
 from vehicles.agent.core import AckPublish, Effect, Executed, MavOut, TelemetryOut, VehicleCore
@@ -84,7 +84,8 @@ class VehicleAgent:
         self.stop = threading.Event()
         self.link: Transport | None = None
         self._link_error = ""  # a write failed (on any thread): the loop drops the link
-        self.codec = mav.Codec(config.system_id or 1, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+        self.mavsign = mavsigning.load(config.mavlink_key, time.time())
+        self.codec = self._new_codec(config.system_id or 1)
         self._retry_at = 0.0
         self._backoff = 0
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
@@ -257,10 +258,28 @@ class VehicleAgent:
             return
         msgs = self.codec.parse(data)
         with self.lock:
+            was_up = self.core.model.link_up
             self._dispatch(self.core.handle_mavlink(msgs, time.monotonic()))
             sysid = self.core.model.system_id
             if sysid and sysid != self.codec.src_system:
-                self.codec = mav.Codec(sysid, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+                self.codec = self._new_codec(sysid)
+            if self.mavsign is not None:
+                self._key_autopilot(self.mavsign, was_up, sysid)
+
+    def _new_codec(self, system_id: int) -> mav.Codec:
+        if self.mavsign is not None:
+            return self.mavsign.codec(system_id)
+        return mav.Codec(system_id, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+
+    def _key_autopilot(
+        self, mavsign: mavsigning.AutopilotSigning, was_up: bool, sysid: int
+    ) -> None:
+        """Signing: SETUP_SIGNING when the link came up; the timestamp kept current."""
+        mavsign.tick(time.time())
+        setup = mavsign.setup_if_up(was_up, self.core.model.link_up, sysid)
+        if setup is not None:
+            self._write(setup)
+        mavsign.check()
 
     # --- what the loop thread publishes -------------------------------------------------
 

@@ -53,7 +53,6 @@ class Battery:
         self.level = level if worse else self.level
         return level if worse else None
 
-
     def _reached(self, level: Literal["low", "critical"], dt: float) -> bool:
         """AP_BattMonitor: the remaining capacity at or under BATT_*_MAH, or the voltage
         under BATT_*_VOLT for BATT_LOW_TIMER seconds; a threshold of 0 is off."""
@@ -70,4 +69,3 @@ class Battery:
 
 
 _RANK = {"ok": 0, "low": 1, "critical": 2}
-

@@ -74,10 +74,9 @@ class FlightController:
         AC_WPNav picks up a changed WP_SPD in flight)."""
         was = (self.default_speeds(), self.rtl_speeds())
         self.cfg = cfg
-        if self.speeds == was[0]:
-            self.speeds = self.rtl_speeds() if self.mode == CopterMode.RTL else self.default_speeds()
-        elif self.speeds == was[1]:
-            self.speeds = self.rtl_speeds()
+        rtl = self.mode == CopterMode.RTL
+        if self.speeds == was[0] or (rtl and self.speeds == was[1]):
+            self.speeds = self.rtl_speeds() if rtl else self.default_speeds()
 
     @property
     def taking_off(self) -> bool:

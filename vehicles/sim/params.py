@@ -26,6 +26,7 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from vehicles.mavlink import MavParamType, Message, message, text_of
 from vehicles.sim.config import FailsafeAction, VehicleConfig
@@ -84,8 +85,7 @@ def _action(name: str) -> Model:
 
 
 MODELLED: dict[str, Model] = {
-    "ARMING_SKIPCHK": Model("arming_skip", lambda c: float(c.arming_skip),
-                            lambda v, _p: int(v)),  # fmt: skip
+    "ARMING_SKIPCHK": Model("arming_skip", lambda c: float(c.arming_skip), lambda v, _p: int(v)),
     "ATC_RATE_WPY_MAX": _same("yaw_slew_deg_s", 1.0),
     "BATT_CAPACITY": _same("battery_mah", 1.0),
     "BATT_CRT_MAH": _pct_of_capacity("battery_critical_pct"),
@@ -103,11 +103,13 @@ MODELLED: dict[str, Model] = {
     "PILOT_ACC_Z": _same("accel_z_m_s2", MIN_ACCEL_M_S2),
     "RTL_ALT_M": _same("rtl_alt_m", 0.0),
     "RTL_CLIMB_MIN_M": _same("rtl_climb_min_m", 0.0),
-    "RTL_LOIT_TIME": Model("rtl_loiter_s", lambda c: c.rtl_loiter_s * 1000.0,
-                           lambda v, _p: max(v, 0.0) / 1000.0),  # fmt: skip
+    "RTL_LOIT_TIME": Model(
+        "rtl_loiter_s", lambda c: c.rtl_loiter_s * 1000.0, lambda v, _p: max(v, 0.0) / 1000.0
+    ),
     "RTL_SPEED_MS": _same("rtl_speed_m_s", 0.0),
-    "SPRAY_ENABLE": Model("sprayer_enabled", lambda c: float(c.sprayer_enabled),
-                          lambda v, _p: v != 0),  # fmt: skip
+    "SPRAY_ENABLE": Model(
+        "sprayer_enabled", lambda c: float(c.sprayer_enabled), lambda v, _p: v != 0
+    ),
     "WP_ACC": _same("accel_xy_m_s2", MIN_ACCEL_M_S2),
     "WP_RADIUS_M": _same("wp_radius_m", 0.05),
     "WP_SPD": _same("speed_xy_m_s", MIN_SPEED_M_S),
@@ -164,7 +166,7 @@ class ParamStore:
 
     def config(self, cfg: VehicleConfig) -> VehicleConfig:
         """``cfg`` with every modelled field set from the parameters."""
-        changes = {}
+        changes: dict[str, Any] = {}
         for name, model in MODELLED.items():
             value = model.to_field(self.values[name], self.values)
             if value is not None:

@@ -39,14 +39,14 @@ from vehicles.mavlink import (
     raw_bytes,
 )
 from vehicles.sim import commands, guided, telemetry
-from vehicles.sim.keyring import Keyring
-from vehicles.sim.params import PARAM_MESSAGES, ParamServer, ParamStore
 from vehicles.sim.auto import Current, DoCommand, Finished, MissionRunner, Note, Reached, Text
 from vehicles.sim.battery import Battery
 from vehicles.sim.config import VehicleConfig
 from vehicles.sim.craft import Link
+from vehicles.sim.keyring import Keyring
 from vehicles.sim.mission import MissionStore, home_item
 from vehicles.sim.modes import Event, FlightController
+from vehicles.sim.params import PARAM_MESSAGES, ParamServer, ParamStore
 from vehicles.sim.physics import Airframe, Limits
 from vehicles.sim.pose import Pose, PoseHistory
 

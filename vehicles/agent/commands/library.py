@@ -14,13 +14,14 @@
 | mission | motion | every item accepted (MISSION_ACK) |
 | mission_start | motion | AUTO engaged (or the mission completed, ``wait=true``) |
 | get_position, get_state | plain | at once, the answer in ``result`` |
+| get_param, set_param | plain | the autopilot's PARAM_VALUE (set: echoing the value) |
 | log, stop_agents | plain | at once |
 """
 
 from __future__ import annotations
 
-from vehicles.agent.commands import flight, missions, motion, payload, queries
+from vehicles.agent.commands import flight, missions, motion, params, payload, queries
 from vehicles.agent.registry import REGISTRY
 
-MODULES = (flight, missions, motion, payload, queries)
+MODULES = (flight, missions, motion, payload, queries, params)
 __all__ = ["MODULES", "REGISTRY"]
