@@ -390,6 +390,7 @@ class CodecStats:
     garbage_bytes: int = 0
     unknown_messages: int = 0
     signature_rejected: int = 0  # unsigned, badly signed or replayed, once verifying
+    signed: int = 0  # frames that came signed (whether checked or not)
 
 
 @dataclass(frozen=True)
@@ -641,6 +642,8 @@ class Codec:
                 del self._buf[0]
                 continue
             del self._buf[:frame_len]
+            if frame[0] == _STX_V2 and frame[2] & _IFLAG_SIGNED:
+                self.stats.signed += 1
             if self._verifier is not None and not self._verified(frame, msg):
                 self.stats.signature_rejected += 1
                 continue

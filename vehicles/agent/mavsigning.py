@@ -70,3 +70,20 @@ class AutopilotSigning:
 def load(key: str, wall: float) -> AutopilotSigning | None:
     """The signing of a config's ``mavlink_key`` (hex; "" for none)."""
     return AutopilotSigning(bytes.fromhex(key), wall) if key else None
+
+
+class UnkeyedWatch:
+    """Without a key: say once that the autopilot signs (it was keyed), as it then
+    ignores this agent's unsigned commands on every port but SERIAL0."""
+
+    def __init__(self) -> None:
+        self._warned = False
+
+    def check(self, codec: mav.Codec) -> None:
+        if not self._warned and codec.stats.signed:
+            self._warned = True
+            log.error(
+                "the autopilot signs its MAVLink (it has a signing key) and this agent has "
+                "none: it ignores the agent's commands on every port but SERIAL0 (USB); "
+                "start the agent with --mavlink-key"
+            )

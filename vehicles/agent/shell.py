@@ -85,6 +85,7 @@ class VehicleAgent:
         self.link: Transport | None = None
         self._link_error = ""  # a write failed (on any thread): the loop drops the link
         self.mavsign = mavsigning.load(config.mavlink_key, time.time())
+        self._unkeyed = mavsigning.UnkeyedWatch()
         self.codec = self._new_codec(config.system_id or 1)
         self._retry_at = 0.0
         self._backoff = 0
@@ -265,6 +266,8 @@ class VehicleAgent:
                 self.codec = self._new_codec(sysid)
             if self.mavsign is not None:
                 self._key_autopilot(self.mavsign, was_up, sysid)
+            else:
+                self._unkeyed.check(self.codec)
 
     def _new_codec(self, system_id: int) -> mav.Codec:
         if self.mavsign is not None:
