@@ -44,7 +44,7 @@ def test_a_bad_key_is_one_clear_error(tmp_path: Path, text: str) -> None:
     (tmp_path / "bad.key").write_text(text)
     path = tmp_path / "vehicle.toml"
     path.write_text('mavlink_key_file = "bad.key"\n')
-    with pytest.raises(vconfig.ConfigFileError, match="bad.key"):
+    with pytest.raises(vconfig.ConfigFileError, match=r"bad\.key"):
         vconfig.load(str(path))
     done = run_uav("vehicle", "--id", "1", "--mavlink-key", str(tmp_path / "bad.key"))
     assert done.returncode == 2
