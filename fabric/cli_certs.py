@@ -4,7 +4,10 @@ router rules, and MAVLink 2 signing secrets."""
 from __future__ import annotations
 
 import argparse
+import getpass
+import hashlib
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +49,12 @@ def add_parser(sub: Any) -> None:
         help="a new MAVLink 2 signing secret for `uav vehicle|sim --mavlink-key` (32 bytes, hex)",
     )
     key.add_argument("out", metavar="OUT", help="file to write (refused if it exists)")
+    key.add_argument(
+        "--from-passphrase",
+        action="store_true",
+        help="the key of a passphrase read from stdin: SHA-256 of it, as MAVProxy's "
+        "`signing key PHRASE` and other ground stations make theirs",
+    )
     parser.set_defaults(func=run)
 
 
@@ -110,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     listen = tuple(args.listen or DEFAULT_LISTEN)
     verb = args.certs_command
     if verb == "mavlink-key":
-        return _mavlink_key(Path(args.out))
+        return _mavlink_key(Path(args.out), _passphrase() if args.from_passphrase else None)
     if verb == "init":
         node = authority.init(
             router=args.router, sans=args.san, days=args.days, listen=listen, logins=args.logins
@@ -146,13 +155,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _mavlink_key(out: Path) -> int:
-    """Write a fresh secret to ``out`` (owner-only); an existing file is kept: rekeying a
-    fleet is a decision, not a side effect."""
+def _passphrase() -> str:
+    if sys.stdin.isatty():
+        return getpass.getpass("MAVLink signing passphrase: ")
+    return sys.stdin.readline().rstrip("\r\n")
+
+
+def _mavlink_key(out: Path, passphrase: str | None = None) -> int:
+    """Write a fresh secret (or a passphrase's) to ``out``, owner-only; an existing file is
+    kept: rekeying a fleet is a decision, not a side effect."""
     if out.exists():
         raise FabricError(f"{out} exists: remove it first to make a new MAVLink key")
+    if (passphrase is not None and not passphrase.isascii()) or passphrase == "":
+        raise FabricError("the passphrase must be non-empty ASCII (as ground stations take it)")
+    key = signing.new_key() if passphrase is None else hashlib.sha256(passphrase.encode()).digest()
     try:
-        signing.write_key(out, signing.new_key())
+        signing.write_key(out, key)
     except OSError as exc:
         raise FabricError(f"cannot write {out}: {exc.strerror}") from None
     print(f"MAVLink signing key: {out} (give it to `uav vehicle --mavlink-key` and the GCS)")

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
 import stat
+import subprocess
 from pathlib import Path
 
 import pytest
-from support import run_uav
+from support import ROOT, UAV, run_uav
 
 from fabric import signing
 from vehicles.agent import config as vconfig
@@ -27,6 +29,15 @@ def test_certs_makes_an_owner_only_key_and_keeps_an_existing_one(tmp_path: Path)
         == f"uav: error: {out} exists: remove it first to make a new MAVLink key"
     )
     assert signing.read_key(out) == key
+
+
+def test_a_passphrase_key_is_the_ground_stations_sha256_of_it(tmp_path: Path) -> None:
+    out = tmp_path / "mavlink.key"
+    done = subprocess.run([*UAV, "certs", "mavlink-key", "--from-passphrase", str(out)],
+                          input="correct horse\n", capture_output=True, text=True, cwd=ROOT,
+                          timeout=60, check=False)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert signing.read_key(out) == hashlib.sha256(b"correct horse").digest()  # MAVProxy's
 
 
 def test_vehicle_config_reads_the_key_file_relative_to_itself(tmp_path: Path) -> None:

@@ -39,7 +39,7 @@ def test_a_value_the_autopilot_does_not_keep_fails_with_what_it_kept() -> None:
     pair = ready()
     ack = pair.command("set_param", {"name": "DISARM_DELAY", "value": 300})
     assert ack.status == "failed"
-    assert "stored DISARM_DELAY = 127, not 300 (a INT8 parameter)" in ack.detail
+    assert "stored DISARM_DELAY = 127, not 300 (the parameter is INT8)" in ack.detail
 
 
 def test_unknown_names_fail_after_the_retries() -> None:

@@ -112,7 +112,7 @@ def set_param(ctx: Context, args: a.SetParamArgs) -> Flow:
             return param_result(msg)
         raise CommandFailed(
             f"the autopilot stored {args.name} = {msg.param_value:g}, not {args.value:g} "
-            f"(a {type_name(param_type)} parameter)"
+            f"(the parameter is {type_name(param_type)})"
         )
     raise CommandFailed(
         f"no PARAM_VALUE confirming {args.name} = {args.value:g} after {PARAM_TRIES} tries"
