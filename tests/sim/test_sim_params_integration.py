@@ -75,14 +75,17 @@ def sign(c: Client, key: bytes, initial_timestamp: int | None = None) -> Client:
     return c
 
 
-def arm_acked(c: Client) -> bool:
-    c.conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline:
-        msg = c.recv(0.2)
-        if msg is not None and msg.get_type() == "COMMAND_ACK" and msg.command == 400:
-            return True
-    return False
+def arm_refused(bad: Client, good: Client) -> bool:
+    """``bad`` sends an arm; ``good`` (signed) then makes a round trip: by its answer the
+    simulator has read the arm too, so any ack for it is already on ``bad``'s socket."""
+    bad.conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    good.conn.mav.param_request_read_send(1, 1, b"RTL_ALT_M", -1)
+    good.wait("PARAM_VALUE", lambda m: m.param_id == "RTL_ALT_M")
+    beat = good.wait("HEARTBEAT")
+    while (msg := bad.recv(0.1)) is not None:
+        if msg.get_type() == "COMMAND_ACK" and msg.command == 400:
+            return False
+    return not beat.base_mode & 128
 
 
 def connected(connect: Any, url: str) -> Client:
@@ -108,7 +111,7 @@ def test_keyed_sim_ignores_unsigned_forged_and_old_messages(
         bad = connected(clients, urls[2])  # unsigned, forged, a timestamp of 2015
         if key is not None:
             sign(bad, key, stamp)
-        assert not arm_acked(bad)
+        assert arm_refused(bad, good)
         bad.close()
     good.wait("HEARTBEAT", lambda m: not m.base_mode & 128)
     assert good.command(176, 1, GUIDED) == 0

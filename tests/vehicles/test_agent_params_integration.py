@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import queue
 import re
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -117,8 +116,8 @@ def test_without_the_key_a_keyed_sim_takes_nothing(
     agent = start_vehicle("1", urls[1], router)
     procs.append(agent)
     with open_session(profile(router)) as zs:
-        ack = Client(zs, "operator-unsigned").send("1", "arm", {"wait_ready_s": 2}).wait(30)
-        assert ack.status == "failed"  # nothing it sends is taken: not even stream requests
+        ack = Client(zs, "operator-unsigned").send("1", "get_param", {"name": "RTL_ALT_M"})
+        assert ack.wait(30).status == "failed"  # nothing it sends is taken
     agent.wait_for("the autopilot signs its MAVLink .* start the agent with --mavlink-key")
 
 
@@ -127,15 +126,16 @@ def test_the_agent_keys_an_unkeyed_sim_with_setup_signing(
 ) -> None:
     urls = sim(procs)
     procs.append(start_vehicle("1", urls[1], router, key_config(tmp_path)))
-    with open_session(profile(router)) as zs:
-        assert fly(Client(zs, "operator-keying")) == ["arm:done", "takeoff:done", "land:done"]
     gcs = mavutil.mavlink_connection(urls[2], source_system=255, source_component=190)
     try:
-        assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None
-        gcs.mav.command_long_send(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)  # unsigned GUIDED
-        deadline = time.monotonic() + 3.0
-        while time.monotonic() < deadline:
-            msg = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
-            assert msg is None, "an unsigned command was answered after SETUP_SIGNING"
+        with open_session(profile(router)) as zs:
+            client = Client(zs, "operator-keying")
+            assert fly(client) == ["arm:done", "takeoff:done", "land:done"]
+            assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None
+            gcs.mav.command_long_send(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)  # unsigned GUIDED
+            # a signed round trip after it: by its answer the sim has read the GUIDED too
+            assert client.send("1", "get_param", {"name": "RTL_ALT_M"}).wait(20).status == "done"
+        while (msg := gcs.recv_match(blocking=True, timeout=0.1)) is not None:
+            assert msg.get_type() != "COMMAND_ACK", "an unsigned command was answered"
     finally:
         gcs.close()
