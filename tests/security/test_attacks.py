@@ -19,7 +19,7 @@ import zenoh
 from secure_fleet import Observer, SecureFleet
 from support import run_uav
 
-from fabric import certs, keys, messages
+from fabric import certs, keys, messages, signing
 from fabric.client import Client
 from fabric.credentials import Credentials
 from fabric.errors import ConfigError
@@ -222,7 +222,10 @@ def test_a_vehicle_cannot_listen_to_another_vehicles_commands(
     heard: queue.SimpleQueue[tuple[str, str]] = queue.SimpleQueue()
 
     def on_command(sample: zenoh.Sample) -> None:
-        cmd = messages.decode(sample.payload.to_bytes(), Command)
+        payload = sample.payload.to_bytes()
+        if payload[:1] == signing.FRAMED:  # the operator signs: the command follows
+            payload = signing.unframe(payload)[1]
+        cmd = messages.decode(payload, Command)
         heard.put((str(sample.key_expr), cmd.id))
 
     def hear(cid: str, timeout_s: float) -> set[str]:
