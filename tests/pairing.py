@@ -194,6 +194,13 @@ class Pair:
         """A message from a ground station on the sim's link 1 (behind the agent's back)."""
         self.sim.handle_bytes(1, self.gcs.pack(name, **fields), self.t)
 
+    def routed(self, name: str, **fields: Any) -> None:
+        """A ground station's message through the agent's router: the core sees it
+        (``handle_gcs``) and the autopilot gets it on the agent's own link 0."""
+        frame = self.gcs.pack(name, **fields)
+        self._effects(self.core.handle_gcs(Codec(0, 0).parse(frame), self.t))
+        self._to_core(self.sim.handle_bytes(0, frame, self.t))
+
     def pilot_mode(self, mode: int) -> None:
         self.pilot("COMMAND_LONG", target_system=self.sim.sysid, target_component=1,
                    command=mav.MavCmd.DO_SET_MODE, param1=1, param2=mode)  # fmt: skip

@@ -22,6 +22,11 @@ def add_parser(sub: Any) -> None:
     )
     parser.add_argument("--config", help="TOML or JSON config file; flags override it")
     parser.add_argument("--system-id", type=int, help="MAVLink system id (default: learn it)")
+    parser.add_argument(
+        "--gcs", action="append", default=[], metavar="ENDPOINT",
+        help="route MAVLink to a ground station: udpout:HOST:14550 | udp:0.0.0.0:14550 | "
+        "tcp:0.0.0.0:5790 (repeatable)",
+    )  # fmt: skip
     parser.add_argument("--plugin", action="append", default=[], help="module adding commands")
     parser.add_argument("--trace-executed", action="store_true", help=argparse.SUPPRESS)
     session.add_arguments(parser)
@@ -52,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
                            system_id=args.system_id)  # fmt: skip
     except vconfig.ConfigFileError as exc:
         raise ConfigError(str(exc)) from None
+    if args.gcs:
+        cfg = vconfig.replace(cfg, gcs=[*cfg.gcs, *args.gcs])
     if args.plugin:
         cfg = vconfig.replace(cfg, plugins=[*cfg.plugins, *args.plugin])
     if not cfg.id:

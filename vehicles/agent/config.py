@@ -91,6 +91,7 @@ class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     spray_rate_channel: Annotated[int, Meta(ge=0, le=32)] = 9  # 0: rate not supported
     spray_pwm: tuple[int, int] = (1000, 2000)
     plugins: list[str] = []
+    gcs: list[str] = []  # ground-station endpoints of the agent's MAVLink router (--gcs)
     log_path: str = ""  # flight log (JSON lines); "" = $XDG_STATE_HOME/uav-fabric/flight-<id>.log
 
 

@@ -23,7 +23,7 @@ from fabric import keys, messages, signing
 from fabric.errors import DecodeError, InvalidKeyError
 from fabric.messages import Ack, Status, VehicleState
 from vehicles import mavlink as mav
-from vehicles.agent import safety
+from vehicles.agent import router, safety
 from vehicles.agent.config import SourcePolicy, VehicleConfig
 from vehicles.agent.executor import (
     AckOut,
@@ -429,6 +429,18 @@ class VehicleCore:
             if self.model.system_id == 0:
                 self.model.system_id = msg.get_srcSystem()
         return self.model.system_id != 0 and msg.get_srcSystem() == self.model.system_id
+
+    def handle_gcs(self, msgs: list[Any], now: float) -> list[Effect]:
+        """Messages a ground station sent the autopilot through the agent's router: its
+        mode changes and motion commands take motion control from every agent (a ground
+        station is the pilot in command), the running commands failing with the reason."""
+        self._now = now
+        for msg in msgs:
+            reason = router.takeover(msg, self.model.system_id)
+            if reason:
+                self._apply(self.executor.cancel_all("failed", reason, motion_only=True), now)
+                self.executor.controller = None
+        return self._drain()
 
     def handle_link_down(self, now: float) -> list[Effect]:
         """The transport itself failed (socket closed, serial unplugged)."""

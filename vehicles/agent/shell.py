@@ -53,6 +53,7 @@ from vehicles.agent.commands import library
 from vehicles.agent.config import VehicleConfig
 from vehicles.agent.core import AckPublish, Effect, Executed, MavOut, TelemetryOut, VehicleCore
 from vehicles.agent.flow import Emit
+from vehicles.agent.gcs import GcsPorts
 from vehicles.agent.link import (
     LinkClosedError,
     LinkError,
@@ -95,6 +96,7 @@ class VehicleAgent:
         self.codec = mav.Codec(config.system_id or 1, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
         self._retry_at = 0.0
         self._backoff = 0
+        self.gcs = GcsPorts(config.gcs) if config.gcs else None  # the MAVLink router
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
         self.identity = AgentIdentity(host=socket.gethostname(), pid=os.getpid(),
                                       zid=str(session.zid()), fleet=fleet)  # fmt: skip
@@ -205,9 +207,14 @@ class VehicleAgent:
         link = self.link
         fds: list[Any] = [self._wake_r] + ([link] if link else [])
         pending = [link] if link is not None and link.pending else []
+        if self.gcs is not None:
+            fds += self.gcs.fds()
+            pending += self.gcs.writable()
         readable, writable, _ = select.select(fds, pending, [], min(timeout, 0.5))
         if self._wake_r in readable:
             self._drain_wake()
+        if self.gcs is not None:
+            self._serve_gcs(self.gcs, readable, writable)
         self._publish()  # acks of the commands run on zenoh's thread: someone waits on them
         if writable:
             self._flush_link()
@@ -284,6 +291,27 @@ class VehicleAgent:
             sysid = self.core.model.system_id
             if sysid and sysid != self.codec.src_system:
                 self.codec = mav.Codec(sysid, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+        if self.gcs is not None:
+            self.gcs.router.agent_is(sysid or self.codec.src_system)
+            self.gcs.from_autopilot(msgs)
+
+    # --- ground stations (the loop thread) ----------------------------------------------
+
+    def _serve_gcs(self, gcs: GcsPorts, readable: list[Any], writable: list[Any]) -> None:
+        heard = gcs.serve(readable, writable, self._to_autopilot)
+        if heard:
+            with self.lock:
+                self._dispatch(self.core.handle_gcs(heard, time.monotonic()))
+
+    def _to_autopilot(self, frame: bytes) -> None:
+        """A ground station's frame, as it came (its own sequence and signature)."""
+        with self.lock:
+            if self.link is None or self._link_error:
+                return
+            try:
+                self.link.write(frame)
+            except LinkClosedError as exc:
+                self._link_error = str(exc)
 
     # --- what the loop thread publishes -------------------------------------------------
 
@@ -321,5 +349,7 @@ class VehicleAgent:
             if self.link is not None:
                 self.link.close()
                 self.link = None
+        if self.gcs is not None:
+            self.gcs.close()
         self._wake_r.close()
         self._wake_w.close()
