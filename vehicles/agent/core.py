@@ -161,7 +161,7 @@ class VehicleCore:
         command's is ``uav/*/cmd/<name>``), signed in front of its payload (or in its
         put's ``attachment``)."""
         self._now = now
-        if payload[:1] == signing.FRAMED:
+        if payload[:3] == signing.FRAMED + signing.MAGIC:  # else undecodable, as any
             try:
                 attachment, payload = signing.unframe(payload)
             except signing.SignatureError as exc:
