@@ -190,9 +190,11 @@ def test_the_fence_parameters_are_set_in_order_and_confirmed() -> None:
 def test_an_autopilot_that_does_not_answer_param_set_is_logged_and_left(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    """`uav sim` has no parameters: the push gives up after its tries, and says so."""
+    """An autopilot without these parameters: the push gives up after its tries, and says
+    so. (`uav sim` answers them, so its parameter protocol is switched off here.)"""
     cfg = VehicleConfig(id="1", system_id=1, safety=Safety(autopilot_fence=True))
     pair = Pair(cfg)
+    pair.sim._handle_param = lambda *_args: None  # type: ignore[method-assign]
     with caplog.at_level(logging.WARNING):
         pair.run(6.0)
     sets = [m for m in pair.to_autopilot if m.get_type() == "PARAM_SET"]
@@ -200,3 +202,15 @@ def test_an_autopilot_that_does_not_answer_param_set_is_logged_and_left(
     assert "the autopilot did not confirm FENCE_TYPE, FENCE_ALT_MAX" in caplog.text
     assert "the vehicle agent's fence still applies" in caplog.text
     assert pair.command("arm").status == "done"  # the agent goes on
+
+
+def test_the_fence_is_pushed_to_an_autopilot_that_answers() -> None:
+    """`uav sim` keeps ArduCopter's FENCE_* parameters: the push completes, enable last."""
+    cfg = VehicleConfig(id="1", system_id=1, safety=Safety(autopilot_fence=True))
+    pair = Pair(cfg)
+    pair.run(6.0)
+    values = pair.sim.params.store.values
+    assert values["FENCE_ENABLE"] == 1.0
+    sets = [mav.text_of(m.param_id) for m in pair.to_autopilot if m.get_type() == "PARAM_SET"]
+    assert sets[-1] == "FENCE_ENABLE"
+    assert sets.count("FENCE_ENABLE") == 1
