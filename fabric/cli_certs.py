@@ -1,12 +1,17 @@
-"""`uav certs init|issue|ls|remove|acl`: the fleet CA, node certificates, router rules."""
+"""`uav certs init|issue|ls|remove|acl|mavlink-key`: the fleet CA, node certificates,
+router rules, and MAVLink 2 signing secrets."""
 
 from __future__ import annotations
 
 import argparse
+import getpass
+import hashlib
 import os
+import sys
+from pathlib import Path
 from typing import Any
 
-from fabric import acl, certs, credentials
+from fabric import acl, certs, credentials, signing
 from fabric.authority import DEFAULT_AGENT_COMMANDS, DEFAULT_LISTEN, Authority
 from fabric.errors import FabricError
 from fabric.keys import DEFAULT_FLEET
@@ -40,6 +45,17 @@ def add_parser(sub: Any) -> None:
     remove = verbs.add_parser("remove", help="forget a node: the router will deny it all")
     remove.add_argument("name")
     verbs.add_parser("acl", help="rewrite secure.json5 from nodes.json")
+    key = verbs.add_parser(
+        "mavlink-key",
+        help="a new MAVLink 2 signing secret for `uav vehicle|sim --mavlink-key` (32 bytes, hex)",
+    )
+    key.add_argument("out", metavar="OUT", help="file to write (refused if it exists)")
+    key.add_argument(
+        "--from-passphrase",
+        action="store_true",
+        help="the key of a passphrase read from stdin: SHA-256 of it, as MAVProxy's "
+        "`signing key PHRASE` and other ground stations make theirs",
+    )
     parser.set_defaults(func=run)
 
 
@@ -109,6 +125,8 @@ def run(args: argparse.Namespace) -> int:
     authority = Authority(args.dir)
     listen = tuple(args.listen or DEFAULT_LISTEN)
     verb = args.certs_command
+    if verb == "mavlink-key":
+        return _mavlink_key(Path(args.out), _passphrase() if args.from_passphrase else None)
     if verb == "init":
         node = authority.init(router=args.router, sans=args.san, days=args.days, listen=listen,
                               logins=args.logins, fleet=args.fleet)  # fmt: skip
@@ -142,6 +160,28 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {authority.render(listen=listen)}")
     else:  # pragma: no cover - argparse restricts the choices
         raise FabricError(f"unknown certs command {verb}")
+    return 0
+
+
+def _passphrase() -> str:
+    if sys.stdin.isatty():
+        return getpass.getpass("MAVLink signing passphrase: ")
+    return sys.stdin.readline().rstrip("\r\n")
+
+
+def _mavlink_key(out: Path, passphrase: str | None = None) -> int:
+    """Write a fresh secret (or a passphrase's) to ``out``, owner-only; an existing file is
+    kept: rekeying a fleet is a decision, not a side effect."""
+    if out.exists():
+        raise FabricError(f"{out} exists: remove it first to make a new MAVLink key")
+    if (passphrase is not None and not passphrase.isascii()) or passphrase == "":
+        raise FabricError("the passphrase must be non-empty ASCII (as ground stations take it)")
+    key = signing.new_key() if passphrase is None else hashlib.sha256(passphrase.encode()).digest()
+    try:
+        signing.write_key(out, key)
+    except OSError as exc:
+        raise FabricError(f"cannot write {out}: {exc.strerror}") from None
+    print(f"MAVLink signing key: {out} (give it to `uav vehicle --mavlink-key` and the GCS)")
     return 0
 
 

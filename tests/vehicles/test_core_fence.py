@@ -239,3 +239,15 @@ def test_the_fence_parameters_are_pushed_to_an_autopilot_that_echoes_them() -> N
                       "FENCE_ACTION": 1.0, "FENCE_ENABLE": 1.0}  # fmt: skip
     assert core.fence_params is not None
     assert core.fence_params.done
+
+
+def test_the_fence_is_pushed_to_an_autopilot_that_answers() -> None:
+    """`uav sim` keeps ArduCopter's FENCE_* parameters: the push completes, enable last."""
+    cfg = VehicleConfig(id="1", system_id=1, safety=Safety(autopilot_fence=True))
+    pair = Pair(cfg)
+    pair.run(6.0)
+    values = pair.sim.params.store.values
+    assert values["FENCE_ENABLE"] == 1.0
+    sets = [mav.text_of(m.param_id) for m in pair.to_autopilot if m.get_type() == "PARAM_SET"]
+    assert sets[-1] == "FENCE_ENABLE"
+    assert sets.count("FENCE_ENABLE") == 1

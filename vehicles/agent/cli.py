@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import signal
+from pathlib import Path
 from typing import Any
 
 from fabric import keys, session
@@ -22,7 +23,18 @@ def add_parser(sub: Any) -> None:
     )
     parser.add_argument("--config", help="TOML or JSON config file; flags override it")
     parser.add_argument("--system-id", type=int, help="MAVLink system id (default: learn it)")
+    parser.add_argument(
+        "--gcs", action="append", default=[], metavar="ENDPOINT",
+        help="route MAVLink to a ground station: udpout:HOST:14550 | udp:0.0.0.0:14550 | "
+        "tcp:0.0.0.0:5790 (repeatable)",
+    )  # fmt: skip
     parser.add_argument("--plugin", action="append", default=[], help="module adding commands")
+    parser.add_argument(
+        "--mavlink-key",
+        metavar="FILE",
+        help="MAVLink 2 signing secret (hex; `uav certs mavlink-key` makes one): the agent "
+        "keys the autopilot with SETUP_SIGNING and signs all it sends",
+    )
     parser.add_argument("--trace-executed", action="store_true", help=argparse.SUPPRESS)
     session.add_arguments(parser)
     parser.set_defaults(func=run)
@@ -48,10 +60,14 @@ def run(args: argparse.Namespace) -> int:
     from vehicles.agent.shell import VehicleAgent  # noqa: PLC0415
 
     try:
+        key_file = str(Path(args.mavlink_key).resolve()) if args.mavlink_key else None
         cfg = vconfig.load(args.config, id=args.id, autopilot=args.autopilot,
-                           system_id=args.system_id)  # fmt: skip
+                           system_id=args.system_id, mavlink_key_file=key_file,
+                           mavlink_key="" if key_file else None)  # fmt: skip
     except vconfig.ConfigFileError as exc:
         raise ConfigError(str(exc)) from None
+    if args.gcs:
+        cfg = vconfig.replace(cfg, gcs=[*cfg.gcs, *args.gcs])
     if args.plugin:
         cfg = vconfig.replace(cfg, plugins=[*cfg.plugins, *args.plugin])
     if not cfg.id:

@@ -5,12 +5,14 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 from msgspec import Meta, Struct
 
 from fabric import signing
+
+OnStop = Literal["rtl", "land", "hold"]  # what a stopping agent has an airborne copter do
 
 
 class ConfigFileError(Exception):
@@ -111,9 +113,16 @@ class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     spray_rate_channel: Annotated[int, Meta(ge=0, le=32)] = 9  # 0: rate not supported
     spray_pwm: tuple[int, int] = (1000, 2000)
     plugins: list[str] = []
+    gcs: list[str] = []  # ground-station endpoints of the agent's MAVLink router (--gcs)
     log_path: str = ""  # flight log (JSON lines); "" = $XDG_STATE_HOME/uav-fabric/flight-<id>.log
+    on_stop: OnStop = "rtl"  # the agent stopping while airborne: commanded first (stopping.py)
+    stop_wait_s: Annotated[float, Meta(ge=0, le=60)] = 3.0  # for the autopilot to show its mode
     log_max_bytes: Annotated[int, Meta(ge=4096)] = 64 * 1024 * 1024  # then it rotates
     log_keep: Annotated[int, Meta(ge=0, le=100)] = 3  # rotated files kept (.1 newest)
+    # MAVLink 2 signing of the autopilot link: the 32-byte secret, hex, or a file holding
+    # it (relative to the config file's folder); "" = unsigned
+    mavlink_key: str = ""
+    mavlink_key_file: str = ""
 
 
 def replace(config: VehicleConfig, **changes: object) -> VehicleConfig:
@@ -130,7 +139,21 @@ def load(path: str | None, **overrides: object) -> VehicleConfig:
     except msgspec.ValidationError as exc:
         raise ConfigFileError(f"{path or 'flags'}: {exc}") from None
     base = Path(path).parent if path else Path.cwd()
+    config = replace(config, mavlink_key=_mavlink_key(config, base, path or "flags"))
     return replace(config, authority=resolve_keys(config.authority, base, path or "flags"))
+
+
+def _mavlink_key(config: VehicleConfig, base: Path, where: str) -> str:
+    """The MAVLink signing secret as hex (read from ``mavlink_key_file``), checked."""
+    text, what = config.mavlink_key, f"{where}: mavlink_key"
+    if config.mavlink_key_file and not text:
+        text, what = _read(str(base / config.mavlink_key_file)), config.mavlink_key_file
+    if not text:
+        return ""
+    try:
+        return signing.decode_key(text, what).hex()
+    except signing.SignatureError as exc:
+        raise ConfigFileError(str(exc)) from None
 
 
 def load_authority(path: str) -> Authority:

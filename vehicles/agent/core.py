@@ -31,7 +31,8 @@ from fabric import keys, messages, signing
 from fabric.errors import DecodeError, InvalidKeyError
 from fabric.messages import Ack, Status, VehicleState
 from vehicles import mavlink as mav
-from vehicles.agent import safety
+from vehicles.agent import router, safety, stopping
+from vehicles.agent.commands.start import SHARED_KEY as MISSION_START
 from vehicles.agent.config import SourcePolicy, VehicleConfig
 from vehicles.agent.executor import (
     AckOut,
@@ -141,6 +142,9 @@ class VehicleCore:
         self._guard = signing.ReplayGuard(auth.window_s, floor_us=int(wall * 1e6))
         # names nobody may use unsigned: the vehicle's own, ground stations, trusted sources
         self._reserved = {INTERNAL_SOURCE, *config.controller_loss.gcs_sources, *self._keys}
+        self.closing = False  # the agent is stopping: no command is taken any more
+        self.stop_action: stopping.StopAction | None = None
+        self._stop_sent_at = 0.0
 
     # --- commands ----------------------------------------------------------------------
 
@@ -157,7 +161,7 @@ class VehicleCore:
         command's is ``uav/*/cmd/<name>``), signed in front of its payload (or in its
         put's ``attachment``)."""
         self._now = now
-        if payload[:1] == signing.FRAMED:
+        if payload[:3] == signing.FRAMED + signing.MAGIC:  # else undecodable, as any
             try:
                 attachment, payload = signing.unframe(payload)
             except signing.SignatureError as exc:
@@ -251,6 +255,9 @@ class VehicleCore:
             self._reject(refusal[1], refusal[0], ident, name)
             return None
         key = self._keys[cmd.source] if policy is not None else None
+        if self.closing:
+            self._reject("the vehicle agent is shutting down", "stopping", ident, name, key)
+            return None
         if reason := self._access(cmd.source, name):
             self._reject(reason, "access", ident, name, key)
             return None
@@ -409,6 +416,7 @@ class VehicleCore:
     # --- executor and flows ------------------------------------------------------------
 
     def _apply(self, effects: list[Any], now: float) -> None:
+        cancelled: Request | None = None
         for eff in effects:
             if isinstance(eff, AckOut):
                 self._ack(eff)
@@ -418,8 +426,9 @@ class VehicleCore:
                 runner = self.flows.pop((eff.request.source, eff.request.id), None)
                 if runner is not None:
                     runner.cancel("cancelled")
+                cancelled = eff.request
             elif isinstance(eff, ControllerLost):
-                self._controller_lost(eff.source, eff.reason, now, eff.leased)
+                self._controller_lost(eff.source, eff.reason, now, cancelled, eff.leased)
 
     def _ack(self, eff: AckOut) -> None:
         req = eff.request
@@ -443,7 +452,8 @@ class VehicleCore:
             # or turned since (queued behind other commands)
             self._apply(self.executor.finish(req.source, req.id, False, reason, None, now), now)
             return
-        ctx = Context(self.model, self.model.system_id, now, self.config, self.shared, req.source)
+        ctx = Context(self.model, self.model.system_id, now, self.config, self.shared, req.source,
+                      req.id)  # fmt: skip
         outbox: list[Any] = []
         emits: list[Emit] = []
         runner = FlowRunner(ctx, spec.handler(ctx, req.args), outbox, emits)
@@ -511,6 +521,18 @@ class VehicleCore:
             if self.model.system_id == 0:
                 self.model.system_id = msg.get_srcSystem()
         return self.model.system_id != 0 and msg.get_srcSystem() == self.model.system_id
+
+    def handle_gcs(self, msgs: list[Any], now: float) -> list[Effect]:
+        """Messages a ground station sent the autopilot through the agent's router: its
+        mode changes and motion commands take motion control from every agent (a ground
+        station is the pilot in command), the running commands failing with the reason."""
+        self._now = now
+        for msg in msgs:
+            reason = router.takeover(msg, self.model.system_id)
+            if reason:
+                self._apply(self.executor.cancel_all("failed", reason, motion_only=True), now)
+                self.executor.controller = None
+        return self._drain()
 
     def handle_link_down(self, now: float) -> list[Effect]:
         """The transport itself failed (socket closed, serial unplugged)."""
@@ -617,8 +639,20 @@ class VehicleCore:
             self.executor.queues.get(INTERNAL_SOURCE)
         )
 
-    def _controller_lost(self, source: str, reason: str, now: float, leased: bool = True) -> None:
+    def _controller_lost(
+        self,
+        source: str,
+        reason: str,
+        now: float,
+        cancelled: Request | None = None,
+        leased: bool = True,
+    ) -> None:
         if self.model.landed:
+            return
+        if carry := self._carried_on(source, cancelled):
+            log.warning("%s during a return or landing: the vehicle flies its %s on", reason, carry)
+            self._lost_source = source
+            self.submit_internal(carry, now)
             return
         if not leased and self.model.custom_mode != mav.CopterMode.GUIDED:
             log.info("%s; the autopilot flies on in %s", reason, self.model.mode)
@@ -634,6 +668,15 @@ class VehicleCore:
         if not gcs and cl.rtl_after_s > 0:
             self._rtl_at = now + cl.rtl_after_s
 
+    def _carried_on(self, source: str, cancelled: Request | None) -> str:
+        """The rtl or land under way when its source vanished (an agent's last command as
+        it stops, or the autopilot already in RTL or LAND): the vehicle carries it on as
+        its own, with no hold first, since it needs no one to steer it ("" otherwise)."""
+        name = cancelled.name if cancelled is not None and cancelled.source == source else ""
+        if name in _CARRIED_MODES.values():
+            return name
+        return _CARRIED_MODES.get(self.model.custom_mode, "")
+
     def handle_conflict(self, text: str, now: float) -> list[Effect]:
         """Another vehicle agent answers for this vehicle (``text`` says who), or no longer
         (``text`` empty): the status says so at once."""
@@ -647,6 +690,32 @@ class VehicleCore:
         if not online:
             self._apply(self.executor.source_gone(name, now), now)
         return self._drain()
+
+    def handle_stop(self, now: float) -> list[Effect]:
+        """The agent is stopping: no command is taken from now on, every command ends,
+        and an airborne copter gets the configured safe action (``vehicles.agent.stopping``);
+        ``stop_settled`` tells when the autopilot has shown it."""
+        self._now = now
+        self.closing = True
+        self._rtl_at = None
+        self._apply(self.executor.cancel_all("failed", "the vehicle agent is shutting down"), now)
+        self.flows.clear()
+        self.executor.controller = None
+        action = stopping.safe_action(self.model, self.config.on_stop)
+        if isinstance(action, str):
+            log.info("stopping: %s", action)
+        else:
+            log.warning("stopping while %s: %s", action.why, action.command)
+            self.stop_action, self._stop_sent_at = action, now
+            self.submit_internal(action.command, now)
+        return self._drain()
+
+    def stop_settled(self) -> bool:
+        """Nothing left to wait for before exiting: no action, its mode shown, or no link."""
+        action = self.stop_action
+        if action is None or not self.model.link_up:
+            return True
+        return stopping.confirmed(self.model, action, self._stop_sent_at)
 
     def _periodic(self, now: float) -> None:
         if now >= self._next_heartbeat:
@@ -671,7 +740,7 @@ class VehicleCore:
         holder = self.executor.holder(now)
         # what a status sample is published early for; the sample itself is built only then
         key = (m.custom_mode, m.armed, m.link_up, m.landed, holder.source if holder else "",
-               self.conflict)  # fmt: skip
+               self.conflict, self.shared.get(MISSION_START))  # fmt: skip
         if now >= self._next_slow or key != self._last_status:
             period = 1.0 / self.config.rates.slow_hz
             self._next_slow = (
@@ -701,6 +770,7 @@ class VehicleCore:
         m = self.model
         holder = self.executor.holder(self._now)
         texts = list(m.texts)
+        start_id, start_agent = self.shared.get(MISSION_START, ("", ""))
         return Status(
             time_boot_s=m.time_boot_s, mode=m.mode if m.custom_mode >= 0 else "UNKNOWN",
             armed=m.armed, link="ok" if m.link_up else "lost", landed=m.landed,
@@ -711,6 +781,7 @@ class VehicleCore:
             conflict=self.conflict,
             rejected=dict(self.rejected + self.executor.refused)
             | ({"duplicate": self.executor.duplicates} if self.executor.duplicates else {}),
+            mission_start=start_id, mission_start_agent=start_agent,
         )  # fmt: skip
 
     def state(self, now: float) -> VehicleState:
@@ -725,6 +796,9 @@ class VehicleCore:
     def _drain(self) -> list[Effect]:
         out, self._out = self._out, []
         return out
+
+
+_CARRIED_MODES: dict[int, str] = {mav.CopterMode.RTL: "rtl", mav.CopterMode.LAND: "land"}
 
 
 def _executor_config(config: VehicleConfig) -> ExecutorConfig:

@@ -56,12 +56,13 @@ from fabric.endpoint import VehicleEndpoint, delivery
 from fabric.messages import AgentIdentity, AgentStatus, LogRecord, VehicleState
 from fabric.session import fleet_of
 from vehicles import mavlink as mav
-from vehicles.agent import registry
+from vehicles.agent import mavsigning, registry
 from vehicles.agent.commands import library, queries
 from vehicles.agent.config import VehicleConfig
 from vehicles.agent.core import AckPublish, Effect, Executed, MavOut, TelemetryOut, VehicleCore
 from vehicles.agent.flightlog import FlightLog
 from vehicles.agent.flow import Emit
+from vehicles.agent.gcs import GcsPorts
 from vehicles.agent.link import (
     LinkClosedError,
     LinkError,
@@ -105,9 +106,12 @@ class VehicleAgent:
         self.stop = threading.Event()
         self.link: Transport | None = None
         self._link_error = ""  # a write failed (on any thread): the loop drops the link
-        self.codec = mav.Codec(config.system_id or 1, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+        self.mavsign = mavsigning.load(config.mavlink_key, time.time())
+        self._unkeyed = mavsigning.UnkeyedWatch()
+        self.codec = self._new_codec(config.system_id or 1)
         self._retry_at = 0.0
         self._backoff = 0
+        self.gcs = GcsPorts(config.gcs) if config.gcs else None  # the MAVLink router
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
         self.flight_log = FlightLog(self.log_path, config.log_max_bytes, config.log_keep)
         self.identity = AgentIdentity(host=socket.gethostname(), pid=os.getpid(),
@@ -217,7 +221,31 @@ class VehicleAgent:
         while not self.stop.is_set():
             self._ensure_link()
             self._turn()
+        self._stop_safely()
         self.close()
+
+    def _stop_safely(self) -> None:
+        """Before exiting: no more commands, and an airborne copter given the configured
+        ``on_stop`` action, waiting up to ``stop_wait_s`` for the autopilot to show it."""
+        with self.lock:
+            self._dispatch(self.core.handle_stop(time.monotonic()))
+            action = self.core.stop_action
+        self._publish()
+        if action is None:
+            return
+        deadline = time.monotonic() + self.config.stop_wait_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                if self.core.stop_settled():
+                    break
+            self._turn()
+        with self.lock:
+            settled, mode = self.core.stop_settled(), self.core.model.mode
+        if settled:
+            log.warning("stopping: %s commanded, the autopilot shows %s", action.command, mode)
+        else:
+            log.error("stopping: the autopilot did not show %s within %g s (still %s)",
+                      action.command, self.config.stop_wait_s, mode)  # fmt: skip
 
     def _turn(self) -> None:
         """Wait for the next event (a command's leftovers, autopilot bytes, a timer)."""
@@ -230,9 +258,14 @@ class VehicleAgent:
         link = self.link
         fds: list[Any] = [self._wake_r] + ([link] if link else [])
         pending = [link] if link is not None and link.pending else []
+        if self.gcs is not None:
+            fds += self.gcs.fds()
+            pending += self.gcs.writable()
         readable, writable, _ = select.select(fds, pending, [], min(timeout, 0.5))
         if self._wake_r in readable:
             self._drain_wake()
+        if self.gcs is not None:
+            self._serve_gcs(self.gcs, readable, writable)
         self._publish()  # acks of the commands run on zenoh's thread: someone waits on them
         if writable:
             self._flush_link()
@@ -312,10 +345,51 @@ class VehicleAgent:
             return
         msgs = self.codec.parse(data)
         with self.lock:
+            was_up = self.core.model.link_up
             self._dispatch(self.core.handle_mavlink(msgs, time.monotonic()))
             sysid = self.core.model.system_id
             if sysid and sysid != self.codec.src_system:
-                self.codec = mav.Codec(sysid, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+                self.codec = self._new_codec(sysid)
+            if self.mavsign is not None:
+                self._key_autopilot(self.mavsign, was_up, sysid)
+            else:
+                self._unkeyed.check(self.codec)
+        if self.gcs is not None:
+            self.gcs.router.agent_is(sysid or self.codec.src_system)
+            self.gcs.from_autopilot(msgs)
+
+    def _new_codec(self, system_id: int) -> mav.Codec:
+        if self.mavsign is not None:
+            return self.mavsign.codec(system_id)
+        return mav.Codec(system_id, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+
+    def _key_autopilot(
+        self, mavsign: mavsigning.AutopilotSigning, was_up: bool, sysid: int
+    ) -> None:
+        """Signing: SETUP_SIGNING when the link came up; the timestamp kept current."""
+        mavsign.tick(time.time())
+        setup = mavsign.setup_if_up(was_up, self.core.model.link_up, sysid)
+        if setup is not None:
+            self._write(setup)
+        mavsign.check()
+
+    # --- ground stations (the loop thread) ----------------------------------------------
+
+    def _serve_gcs(self, gcs: GcsPorts, readable: list[Any], writable: list[Any]) -> None:
+        heard = gcs.serve(readable, writable, self._to_autopilot)
+        if heard:
+            with self.lock:
+                self._dispatch(self.core.handle_gcs(heard, time.monotonic()))
+
+    def _to_autopilot(self, frame: bytes) -> None:
+        """A ground station's frame, as it came (its own sequence and signature)."""
+        with self.lock:
+            if self.link is None or self._link_error:
+                return
+            try:
+                self.link.write(frame)
+            except LinkClosedError as exc:
+                self._link_error = str(exc)
 
     # --- what the loop thread publishes -------------------------------------------------
 
@@ -356,5 +430,7 @@ class VehicleAgent:
             if self.link is not None:
                 self.link.close()
                 self.link = None
+        if self.gcs is not None:
+            self.gcs.close()
         self._wake_r.close()
         self._wake_w.close()
