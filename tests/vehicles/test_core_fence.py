@@ -151,6 +151,16 @@ def test_the_fence_does_not_fight_a_ground_station_that_took_over() -> None:
     assert pair.sim.ctl.mode == CopterMode.GUIDED
 
 
+def test_the_fence_does_not_fight_a_routed_ground_station_either() -> None:
+    pair = fenced()
+    pair.routed("SET_POSITION_TARGET_LOCAL_NED", target_system=1, target_component=1,
+                coordinate_frame=1, type_mask=mav.MASK_POSITION_ONLY, z=-25.0)  # fmt: skip
+    pair.run_until(lambda: pair.alt > 22.0, 30.0)
+    pair.run(2.0)
+    assert pair.alt > 22.0
+    assert pair.of("vehicle") == []  # the pilot flies it above the ceiling: its call
+
+
 def test_limits_within_the_fence_fly_as_before() -> None:
     pair = fenced()
     track: list[tuple[float, float]] = []

@@ -9,6 +9,7 @@ import pytest
 from pairing import Pair
 
 from fabric.arguments import Args
+from vehicles import mavlink as mav
 from vehicles.agent.config import ControllerLoss, Safety, VehicleConfig
 from vehicles.agent.flow import Context, Flow, Sleep
 from vehicles.agent.registry import REGISTRY, Registry
@@ -186,6 +187,19 @@ def test_after_its_lease_the_controller_vanishing_outside_guided_changes_nothing
     pair._effects(pair.core.handle_agent("vision", False, pair.t))
     pair.run(3.0)
     assert pair.of("vehicle") == []
+
+
+def test_a_routed_ground_station_taking_over_ends_the_agents_responsibility() -> None:
+    """Its setpoint in GUIDED took control: the agent that flew before vanishing later is
+    no controller loss, and a pending controller-loss RTL does not fly over its head."""
+    pair = flying(cfg=loss_config(3.0), source="vision")
+    pair.run(4.0)  # vision's lease over: it stays the controlling source
+    pair.routed("SET_POSITION_TARGET_LOCAL_NED", target_system=1, target_component=1,
+                coordinate_frame=1, type_mask=mav.MASK_POSITION_ONLY, z=-5.0)  # fmt: skip
+    pair._effects(pair.core.handle_agent("vision", False, pair.t))
+    pair.run(5.0)
+    assert pair.of("vehicle") == []
+    assert pair.sim.ctl.mode == CopterMode.GUIDED
 
 
 def test_landing_ends_the_controllers_responsibility() -> None:

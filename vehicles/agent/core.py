@@ -58,6 +58,7 @@ INTERNAL_PRIORITY = 1_000  # above any network priority (0..255)
 # refusals of who sent a command: counted even for a re-sent id (which gets no second ack)
 AUTH_REFUSALS = frozenset({"signature", "unsigned", "replay"})
 CLAIMED = "claimed:"  # prefixes the id of a refusal answered under the vehicle's own source
+GCS_COMMANDER = ":gcs"  # the commander while a routed ground station flies (no source's name)
 
 
 # Effects are plain slotted records: built several times per command, and a frozen
@@ -532,6 +533,10 @@ class VehicleCore:
             if reason:
                 self._apply(self.executor.cancel_all("failed", reason, motion_only=True), now)
                 self.executor.controller = None
+                # the ground station flies it now: no agent's loss, nor a pending RTL, nor
+                # the fence's action, goes over its head until an agent takes control
+                self.executor.commander = GCS_COMMANDER
+                self._rtl_at = None
         return self._drain()
 
     def handle_link_down(self, now: float) -> list[Effect]:
@@ -580,6 +585,9 @@ class VehicleCore:
         if holder is not None and holder.priority > INTERNAL_PRIORITY:
             log.warning("fence breach: %s (left to ground station %s, which flies it)",
                         reason, holder.source)  # fmt: skip
+            return
+        if holder is None and self.executor.commander == GCS_COMMANDER:
+            log.warning("fence breach: %s (left to the ground station that flies it)", reason)
             return
         log.warning("fence breach: %s: brake and hold, then RTL", reason)
         if holder is not None and holder.source != INTERNAL_SOURCE:
