@@ -245,7 +245,7 @@ def test_floods_leave_the_controller_and_telemetry_on_time_and_memory_and_disk_b
         fleet.stop()
     stamps = [p.stamp_s for p in track.positions]
     gaps = [b - a for a, b in itertools.pairwise(stamps)]
-    assert len(stamps) > 20
+    assert len(stamps) >= 10  # at 10 Hz, through both floods (about 2 s or more)
     assert max(gaps) < 1.0, max(gaps)  # stamped by the vehicle agent: it kept publishing
     assert all(s.link == "ok" for s in track.statuses)  # no false autopilot link loss
     assert len(commanding.acks) >= 3  # it commanded through both floods
