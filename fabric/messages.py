@@ -188,6 +188,9 @@ class Status(Telemetry, kw_only=True):
     last_text: str = ""  # last STATUSTEXT from the autopilot
     controller: str = ""  # the source holding motion control, if any
     rejected: dict[str, int] = {}  # counters of refused input, by reason
+    # SYS_STATUS's prearm-check health bit: the autopilot's own checks pass (None: the
+    # autopilot does not report it)
+    prearm_ok: bool | None = None
 
 
 class Home(Telemetry, kw_only=True):

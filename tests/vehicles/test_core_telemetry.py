@@ -91,3 +91,17 @@ def test_the_state_query_answers_without_a_command() -> None:
     assert state.position.alt_rel_m == pytest.approx(3.0, abs=0.4)
     assert state.queued == {}
     assert "spray" in state.commands
+
+
+def test_status_reports_the_autopilots_prearm_checks() -> None:
+    """SYS_STATUS's prearm-check health bit: failing until the EKF has a position (the sim's
+    ekf delay, 3 s here), then passing; unknown before the first SYS_STATUS."""
+    pair = Pair()
+    assert pair.core.status().prearm_ok is None
+
+    def prearm() -> bool | None:
+        return pair.status().prearm_ok if count(pair, "status") else None
+
+    assert pair.run_until(lambda: prearm() is False, 2.5)
+    assert pair.run_until(lambda: prearm() is True, 5.0)
+    assert pair.t >= 3.0

@@ -564,6 +564,7 @@ class VehicleCore:
             mav.MavState._value2member_map_ else str(m.system_status),
             last_text=texts[-1].text if texts else "",
             controller=holder.source if holder else "",
+            prearm_ok=m.prearm_ok,
             rejected=dict(self.rejected) | ({"duplicate": self.executor.duplicates}
                                             if self.executor.duplicates else {}),
         )  # fmt: skip

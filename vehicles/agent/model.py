@@ -71,6 +71,7 @@ class AutopilotModel:
     home_lat_deg: float = 0.0
     home_lon_deg: float = 0.0
     home_alt_m: float = 0.0
+    prearm_ok: bool | None = None  # SYS_STATUS prearm-check health (None: not reported)
     position_at: float | None = None
     mission_current: int = -1
     mission_reached: int = -1
@@ -206,6 +207,8 @@ def _sys_status(m: AutopilotModel, msg: Any, _now: float) -> None:
     if msg.current_battery != -1:
         m.current_a = msg.current_battery / 100.0
     m.remaining_pct = float(msg.battery_remaining)
+    if msg.onboard_control_sensors_present & mav.SysSensor.PREARM_CHECK:
+        m.prearm_ok = bool(msg.onboard_control_sensors_health & mav.SysSensor.PREARM_CHECK)
 
 
 def _battery(m: AutopilotModel, msg: Any, _now: float) -> None:
