@@ -30,7 +30,7 @@ from fabric import keys, messages
 from fabric.messages import CameraFrame, Pose
 from vehicles.sim.fieldmodel import CameraSpec
 from vehicles.sim.pose import Pose as SimPose
-from vehicles.sim.render import Renderer, View
+from vehicles.sim.render import Rendered, Renderer, View
 from vehicles.sim.server import SimServer
 from vehicles.sim.vehicle import SimVehicle
 
@@ -115,6 +115,36 @@ def capture_time(vehicle: SimVehicle, sim_now: float) -> float:
     return t
 
 
+def frame_messages(
+    vehicle_id: str,
+    seq: int,
+    pose: Pose,
+    frames: Rendered,
+    time_boot_s: float,
+    capture_s: float,
+    names: tuple[str, ...] = CAMERAS,
+) -> list[tuple[str, CameraFrame]]:
+    """The ``CameraFrame`` of each camera in ``names`` (in publishing order) of one capture."""
+    images = {"rgb": frames.rgb, "red": frames.red, "nir": frames.nir}
+    out = []
+    for name in (n for n in CAMERAS if n in names):
+        image = images[name]
+        msg = CameraFrame(
+            vehicle=vehicle_id,
+            camera=name,
+            seq=seq,
+            capture_s=capture_s,
+            width=image.shape[1],
+            height=image.shape[0],
+            encoding="bgr8" if image.ndim == 3 else "mono8",
+            data=image.tobytes(),
+            pose=pose,
+            time_boot_s=time_boot_s,
+        )
+        out.append((name, msg))
+    return out
+
+
 @dataclass
 class VehicleCamera:
     """One vehicle's cameras: its id on the fabric, the simulated vehicle, its renderer."""
@@ -171,21 +201,8 @@ class CameraPublisher:
         cam.seq += 1
         frames = cam.renderer.render(View.of(pose), time_s=t_boot, seq=cam.seq)
         unix = time.time()
-        images = {"rgb": frames.rgb, "red": frames.red, "nir": frames.nir}
-        for name in self.names:
-            image = images[name]
-            msg = CameraFrame(
-                vehicle=cam.vehicle_id,
-                camera=name,
-                seq=cam.seq,
-                capture_s=unix,
-                width=image.shape[1],
-                height=image.shape[0],
-                encoding="bgr8" if image.ndim == 3 else "mono8",
-                data=image.tobytes(),
-                pose=pose,
-                time_boot_s=t_boot,
-            )
+        for name, msg in frame_messages(cam.vehicle_id, cam.seq, pose, frames, t_boot, unix,
+                                        self.names):  # fmt: skip
             cam.publishers[name].put(messages.encode(msg))
 
     def summary(self) -> str:
