@@ -1,8 +1,10 @@
 """`uav demo`: the thesis case study end to end on one machine.
 
 An embedded router; one ``uav sim`` serving N copters, each over its own field with its
-cameras on the fabric; N vehicle agents; a crop-row agent and an NDVI agent per vehicle
-— all real processes on loopback. It shows progress while they fly, then writes
+cameras on the fabric, and N vehicle agents (or, with ``--autopilot sitl``, ``uav sitl``'s
+real ArduPilot SITL copters and their agents, and a ``uav camera`` per vehicle); a crop-row
+agent and an NDVI agent per vehicle — all real processes on loopback. It shows progress
+while they fly, then writes
 ``DIR/summary.json``, ``DIR/flight.png`` and ``DIR/ndvi.png`` and exits 0 only when every
 vehicle completed its field and landed at home.
 """
@@ -11,10 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from fabric.errors import FabricError
 
 DEFAULT_TIMEOUT_S = 900.0
 
@@ -32,6 +37,18 @@ def add_parser(sub: Any) -> None:
     )
     parser.add_argument("--camera-hz", type=float, default=10.0, help="simulated camera rate")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="wall seconds")
+    parser.add_argument(
+        "--autopilot",
+        choices=("sim", "sitl"),
+        default="sim",
+        help="sim: uav sim with its cameras; sitl: real ArduPilot SITL (uav sitl) with "
+        "uav camera rendering each field from the vehicle's telemetry",
+    )
+    parser.add_argument(
+        "--sitl-binary",
+        default=os.environ.get("UAV_SITL_BINARY"),
+        help="the SITL arducopter of --autopilot sitl (env UAV_SITL_BINARY)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -39,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
     from agents.demo.run import DemoRun  # noqa: PLC0415
     from fabric.session import free_port  # noqa: PLC0415
 
+    if args.autopilot == "sitl" and not args.sitl_binary:
+        raise FabricError("--autopilot sitl needs --sitl-binary PATH (or UAV_SITL_BINARY)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     demo = DemoRun(args, out, f"tcp/127.0.0.1:{free_port()}")

@@ -110,6 +110,29 @@ class DemoRun:
 
     def start(self) -> None:
         self.router = Router(Profile(mode="router", listen=(self.ep,), multicast=False))
+        if getattr(self.args, "autopilot", "sim") == "sitl":
+            self._start_sitl()
+        else:
+            self._start_sim()
+        self._start_agents()
+
+    def _start_sitl(self) -> None:
+        """Real SITL copters and their vehicle agents (uav sitl), a uav camera each; the
+        agents publish position and attitude at camera rate x speedup (wall), so that each
+        frame is a fresh sample."""
+        a = self.args
+        config = self.out / "vehicle.toml"
+        config.write_text(f"[rates]\nfast_hz = {min(50.0, a.camera_hz * a.speedup):g}\n")
+        sitl = self._uav("sitl", "sitl", "--count", str(a.vehicles), "--binary", a.sitl_binary,
+                         "--speedup", str(a.speedup), "--spacing", str(self.spacing_m),
+                         "--vehicle-config", str(config), "--workdir", str(self.out / "sitl"),
+                         "--wipe")  # fmt: skip
+        sitl.wait_line(r"^ready$", 600)
+        for vid, field in zip(self.ids, self.fields, strict=True):
+            self._uav(f"camera-{vid}", "camera", "--vehicle", vid, "--field", str(field),
+                      "--hz", str(a.camera_hz)).wait_line("ready", 60)  # fmt: skip
+
+    def _start_sim(self) -> None:
         a = self.args
         sim_args = [
             "sim",
@@ -135,6 +158,9 @@ class DemoRun:
             self._uav(f"vehicle-{vid}", "vehicle", "--id", vid, "--autopilot", ap).wait_line(
                 "ready", 60
             )
+
+    def _start_agents(self) -> None:
+        a = self.args
         self._monitor()
         for vid in self.ids:
             db = self.out / f"ndvi-{vid}.db"

@@ -9,12 +9,15 @@ import sqlite3
 from collections.abc import Iterator
 from pathlib import Path
 
+import msgspec
 import pytest
+import sitl_standin
 from support import UAV, Proc, run_uav
 
 from fabric import keys, messages
 from fabric.messages import NdviReading
 from fabric.session import Profile, open_session
+from vehicles.sim.fieldmodel import default_field
 
 pytestmark = pytest.mark.integration
 
@@ -39,6 +42,36 @@ def test_demo_two_vehicles_meets_the_targets(tmp_path: Path) -> None:
         assert v["acks"].get("failed", 0) == 0
     for name in ("flight.png", "ndvi.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_demo_over_sitl_renders_the_field_with_uav_camera(tmp_path: Path) -> None:
+    """--autopilot sitl: uav sitl (here the SITL stand-in, which serves uav sim without its
+    cameras) and a uav camera per vehicle; a small field keeps the run short."""
+    binary = sitl_standin.write_binary(tmp_path)
+    base = default_field()
+    small = msgspec.structs.replace(base, rows=msgspec.structs.replace(base.rows, count=2,
+                                                                       length_m=10.0))  # fmt: skip
+    field = tmp_path / "small.json"
+    field.write_bytes(msgspec.json.encode(small))
+    out = tmp_path / "demo"
+    result = run_uav("demo", "--autopilot", "sitl", "--sitl-binary", str(binary), "--vehicles",
+                     "1", "--speedup", "5", "--field", str(field), "--out", str(out),
+                     timeout_s=300)  # fmt: skip
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    (v,) = json.loads((out / "summary.json").read_text())["vehicles"]
+    assert v["completed"], v
+    assert v["rows_followed"] == 2
+    assert all(v["targets_met"].values()), v
+    logs = out / "logs"
+    assert "ready" in (logs / "sitl.log").read_text()
+    assert "frames; latency from the telemetry sample" in (logs / "camera-1.log").read_text()
+    assert (out / "sitl" / "1" / "eeprom.bin").is_file()  # SITL ran in its own folder
+
+
+def test_demo_over_sitl_needs_a_binary() -> None:
+    result = run_uav("demo", "--autopilot", "sitl", "--sitl-binary", "")
+    assert result.returncode == 2
+    assert "--autopilot sitl needs --sitl-binary" in result.stderr
 
 
 @pytest.fixture
