@@ -47,9 +47,17 @@ images 0.838, 40 % darker 0.841, 4x upscaled 0.842.
 Ambiguities decided here: rows are expected within about +-60 degrees of the image's
 vertical (the vehicle flies along them) with a spacing at the bottom of the work image of
 12..240 px; row k lies exactly at ``c + k d`` (equal spacing), so rows far from the centre
-inherit any error of ``d``. Confidence measures periodicity: how far the comb's spectral
-peak stands above the spectrum at 0.7 and 1.4 times its frequency (0 for noise, texture or
-scattered blobs; 0.4..1 for most CRBD fields, down to 0.03 for sparse seedlings).
+inherit any error of ``d`` (each reported row is then fitted on its own,
+``agents.vision.rowfit``).
+
+Confidence is how much of the image the rows really show in: the mean share of the image
+height over which the three best-shown rows have their own support (``SUPPORTED``),
+mapped so that 0.2 of the height is 0 and 0.8 is 1. Periodicity alone (how far the comb's
+spectral peak stands above its surroundings) said nothing on a forward camera, where the
+near rows are 1.5-2 spacings apart across the image: below 0.1 on 79 % of CRDLD's images,
+rows or not. Measured (``/work`` notes in docs/vision.md): crop frames 0.3-1 (CRDLD
+median 0.2, CRBD 0.8), frames without rows (black, bare soil, tarmac, sky, a wall, a lawn,
+noise, NoIR photos, defocused fields) below 0.1 in 97 %.
 """
 
 from __future__ import annotations
@@ -61,7 +69,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from agents.vision import loess
+from agents.vision import loess, rowfit
 from agents.vision import spacing as spacing_model
 
 WORK_WIDTH = 320
@@ -69,15 +77,19 @@ WORK_HEIGHT = 240
 BAND_ROWS = 4
 N_BANDS = WORK_HEIGHT // BAND_ROWS
 COARSE = 4  # bands per coarse band for the global spacing search
+KEEP = 0.75  # share of the work resolution the integer area-averaging may leave
 U_STEP = 1.0 / 16.0  # resampling step in spacings (1/8 aliases plant detail: -0.01 CRDA)
 WIDE_SIGMA = 2.0  # first demodulation window, in spacings (1.5: -0.002 CRDA)
 ROBUST_CENTRE = 1  # robust LOESS passes for the final centre row
-REFINE_FREQS = tuple(np.linspace(0.7, 1.4, 29).tolist())  # local period search, x 1/d
+VEG_FLOOR = 0.004  # mean |index| per cell below which a band shows no rows (soil: ~0.0003)
+REFINE_FREQS = tuple(np.linspace(0.7, 1.4, 15).tolist())  # local period search, x 1/d
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 INTP = npt.NDArray[np.intp]
 BAND_CENTRES: F64 = np.arange(N_BANDS, dtype=np.float64) * BAND_ROWS + (BAND_ROWS - 1) / 2.0
 _EXG = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)  # BGR or RGB: R and B weigh alike
+_SUM = np.array([[1.0, 1.0, 1.0]], dtype=np.float32)
+_DARK = np.float32(3.0 * BAND_ROWS * 4.0)  # a black cell's index is 0, not noise / noise
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +103,12 @@ class SpectralParams:
     refinements: int = 1
 
 
+MAX_ROWS = 12  # rows reported on each side of the tracked centre row
+SUPPORTED = 0.4  # support at which a row really shows (bare soil: 0..0.3; crop: 0.5..0.7)
+CONFIDENCE_ROWS = 3  # the best-shown rows the confidence looks at
+CONFIDENCE_FLOOR = 0.2  # share of the height that counts as nothing (0.8 counts as all)
+
+
 @dataclass(frozen=True, slots=True)
 class RowModel:
     """Rows at ``x_k(v) = centre_x[v] + k * spacing[v]`` in 320x240 work coordinates.
@@ -98,14 +116,26 @@ class RowModel:
     ``centre_x`` (240,) float64: x of the row tracked nearest the image centre, per image
     row; ``spacing`` (240,) float64 >= 1; ``band_coherence`` (60,) float64 in [0, 1], how
     cleanly each 4-row band shows the comb (final demodulation); ``confidence`` in [0, 1]:
-    how far the rows' periodicity stands above that of texture, weeds or blobs (0 for
-    those; 0.4-1 for the CRBD fields).
+    how much of the image the rows really show in (see the module's notes); ``periodicity``
+    >= 0: how far the comb's spectral peak stands above the spectrum at 0.7 and 1.4 times
+    its frequency (about 1 for texture or blobs, 2-3 for clean nadir rows).
+
+    ``row_offsets`` (K,) intp: the rows reported around the centre row (0), left negative;
+    ``row_x`` (K, 240) float64: each one's own x per image row, fitted to its plants
+    (``agents.vision.rowfit``), where the periodic model would put it at ``centre_x + k *
+    spacing``; ``row_support`` (K, 60) float64 in [0, 1]: per band, the comb's coherence
+    times the row's own presence (a row the model draws beside the last real one, or over
+    bare soil, has little).
     """
 
     centre_x: F64
     spacing: F64
     band_coherence: F64
     confidence: float
+    periodicity: float
+    row_offsets: INTP
+    row_x: F64
+    row_support: F64
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,40 +166,50 @@ def _kernel(sigma: float, freqs: tuple[float, ...]) -> _Kernel:
 
 
 def _work_image(img: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
-    """The frame at 320x240: area-averaged down (first by the largest integer factors, which
-    OpenCV's area resize does ~4x faster, then the rest), or bilinearly up."""
+    """The frame at 320x240: area-averaged down by the largest integer factor common to
+    both axes (OpenCV's area resize is fast only for equal integer factors: 512x512 by
+    (1, 2) takes 1.3 ms, by (2, 2) 0.09 ms), then bilinearly the rest (a factor under 2
+    either way; the 4-row bands average what it leaves), or bilinearly up."""
     h, w = img.shape[:2]
     if (h, w) == (WORK_HEIGHT, WORK_WIDTH):
         return img
-    if h * w < WORK_HEIGHT * WORK_WIDTH:
-        return np.asarray(
-            cv2.resize(img, (WORK_WIDTH, WORK_HEIGHT), interpolation=cv2.INTER_LINEAR), np.uint8
-        )
-    fx, fy = _divisor(w, WORK_WIDTH), _divisor(h, WORK_HEIGHT)
-    if fx > 1 or fy > 1:
-        img = np.asarray(
-            cv2.resize(img, (w // fx, h // fy), interpolation=cv2.INTER_AREA), np.uint8
-        )
+    f = _common_divisor(w, h)
+    if f > 1:
+        img = np.asarray(cv2.resize(img, (w // f, h // f), interpolation=cv2.INTER_AREA), np.uint8)
     if img.shape[:2] == (WORK_HEIGHT, WORK_WIDTH):
         return img
     return np.asarray(
-        cv2.resize(img, (WORK_WIDTH, WORK_HEIGHT), interpolation=cv2.INTER_AREA), np.uint8
+        cv2.resize(img, (WORK_WIDTH, WORK_HEIGHT), interpolation=cv2.INTER_LINEAR), np.uint8
     )
 
 
 @cache
-def _divisor(n: int, target: int) -> int:
-    """The largest integer f dividing n with n / f >= target (1 if none)."""
-    return max((f for f in range(1, n // target + 1) if n % f == 0), default=1)
+def _common_divisor(w: int, h: int) -> int:
+    """The largest integer f dividing both w and h that keeps at least ``KEEP`` of the work
+    resolution on each axis (1 if none)."""
+    fits = [
+        f
+        for f in range(2, min(w, h) + 1)
+        if w % f == 0 and h % f == 0 and w / f >= KEEP * WORK_WIDTH and h / f >= KEEP * WORK_HEIGHT
+    ]
+    return max(fits, default=1)
 
 
 def band_profiles(frame: npt.NDArray[np.uint8]) -> F32:
-    """(60, 320) float32: mean-removed excess green of each 4-row band of the 320x240 view
-    (band sums, not means: the scale does not matter downstream)."""
+    """(60, 320) float32: the mean-removed vegetation index of each 4x1 cell (4 image rows,
+    one column) of the 320x240 view, the cell in [0, 2] before the mean is removed.
+
+    The index is chromatic excess green ``(2G - R - B) / (R + G + B)`` clipped at 0: soil,
+    stones, straw and shadow all count 0, and a plant counts by the share of the cell it
+    covers whatever its brightness (sun, shade, flare, a darker camera). Plain excess green
+    weighs a sunlit leaf several times a shaded one and lets bright soil pull a row's centre
+    (CRDLD development images: mean 0.494 -> 0.505, the same on CRBD)."""
     img = np.ascontiguousarray(_work_image(frame[:, :, :3]))
     sums = img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3).sum(axis=1, dtype=np.uint16)
-    exg = cv2.transform(sums.reshape(N_BANDS, WORK_WIDTH, 3).astype(np.float32), _EXG)
-    prof: F32 = np.asarray(exg, np.float32).reshape(N_BANDS, WORK_WIDTH)
+    cells = sums.reshape(N_BANDS, WORK_WIDTH, 3).astype(np.float32)
+    exg = np.asarray(cv2.transform(cells, _EXG), np.float32).reshape(N_BANDS, WORK_WIDTH)
+    total = np.asarray(cv2.transform(cells, _SUM), np.float32).reshape(N_BANDS, WORK_WIDTH)
+    prof: F32 = np.maximum(exg / (total + _DARK), np.float32(0.0))
     prof -= np.asarray(cv2.reduce(prof, 1, cv2.REDUCE_AVG), np.float32)
     return prof
 
@@ -197,7 +237,7 @@ def _demodulate(prof: F32, centre: F64, spacing: F64, sigma: float) -> tuple[F64
     out = (q @ k.both).astype(np.float64)
     re, im = out[:, 0], out[:, 1]
     mag = np.hypot(re, im)
-    coherence = np.minimum(mag / (_matvec(np.abs(q), k.window) + 1e-9), 1.0)
+    coherence = _coherence(mag, q, k.window)
     # Summing over x, not u, weighs a band by its spacing: wide, near rows are surer.
     return np.arctan2(im, re) * (0.5 / np.pi), mag * spacing, coherence
 
@@ -224,8 +264,17 @@ def _demodulate_rows(prof: F32, centre: F64, spacing: F64) -> tuple[F64, F64, F6
     out = (q @ k.both).astype(np.float64)
     re, im = out[:, 0::2], out[:, 1::2]
     mag = np.hypot(re, im)
-    coherence = np.minimum(mag[:, 1] / (_matvec(np.abs(q), k.window) + 1e-9), 1.0)
+    coherence = _coherence(mag[:, 1], q, k.window)
     return np.arctan2(im, re) * (0.5 / np.pi), mag * spacing[:, None], coherence
+
+
+def _coherence(mag: F64, q: F32, window: F32) -> F64:
+    """Per band, the share of the windowed vegetation that the comb explains, in [0, 1].
+    The vegetation is counted at least ``VEG_FLOOR`` per cell: a band of bare soil has
+    index 0 but for sensor noise, and noise alone can look coherent."""
+    floor = VEG_FLOOR * float(window.sum())
+    out: F64 = np.minimum(mag / (_matvec(np.abs(q), window) + floor), 1.0)
+    return out
 
 
 def _matvec(a: F32, x: F32) -> F32:
@@ -263,10 +312,10 @@ def _refine_spacing(prof: F32, centre: F64, spacing: F64) -> tuple[F64, float]:
     # threshold (m n k <= 262,144): one thread, as the benchmark promises.
     mag = np.hypot(q @ k.cos, q @ k.sin).astype(np.float64)
     top = np.argmax(mag, axis=1)
-    j = np.clip(top, 1, nf - 2)
+    j = np.minimum(np.maximum(top, 1), nf - 2)  # np.clip costs ~10 us a call
     a, b, c = (mag.take(_flat_rows(nf) + j + o) for o in (-1, 0, 1))
     den = a - 2.0 * b + c
-    shift = np.clip(0.5 * (a - c) / np.where(den < -1e-12, den, -1e-12), -1.0, 1.0)
+    shift = np.minimum(np.maximum(0.5 * (a - c) / np.where(den < -1e-12, den, -1e-12), -1.0), 1.0)
     step = (REFINE_FREQS[-1] - REFINE_FREQS[0]) / (nf - 1)
     local = spacing / (REFINE_FREQS[0] + (j + shift) * step)
     peak = mag.take(_flat_rows(nf) + top)
@@ -338,10 +387,32 @@ def fit_rows(frame: npt.NDArray[np.uint8], params: SpectralParams | None = None)
         # peak; the two estimates are averaged (CRBD: 0.836 -> 0.842 mean CRDA).
         spacing = np.maximum(0.5 * spacing + 0.25 * (rows[2] - rows[0]), 2.0)
         centre = rows[1]
-    confidence = (periodicity - 1.0) / 1.5
+    spacing_rows = np.maximum(_to_rows(spacing), 1.0)
+    # Rows visible over a quarter of the height are visible somewhere below that quarter.
+    k_max = min(int(WORK_WIDTH / float(spacing_rows[WORK_HEIGHT // 4])) + 1, MAX_ROWS)
+    ks = np.arange(-k_max, k_max + 1)
+    drawn = centre[None, :] + WORK_WIDTH / 2.0 + ks[:, None] * spacing[None, :]
+    seen = ((drawn >= 0.0) & (drawn <= WORK_WIDTH - 1.0)).mean(axis=1) >= 0.2
+    ks = ks[seen | (ks == 0)]  # rows out of view over most of the height are not reported
+    own, presence = rowfit.refine(prof, centre + WORK_WIDTH / 2.0, spacing, ks, BAND_ROWS)
+    support = coherence[None, :] * presence
     return RowModel(
         centre_x=_to_rows(centre) + WORK_WIDTH / 2.0,
-        spacing=np.maximum(_to_rows(spacing), 1.0),
+        spacing=spacing_rows,
         band_coherence=coherence,
-        confidence=min(1.0, max(0.0, confidence)),
+        confidence=_confidence(support, own),
+        periodicity=periodicity,
+        row_offsets=ks,
+        row_x=own @ _interpolation().T,
+        row_support=support,
     )
+
+
+def _confidence(support: F64, x: F64) -> float:
+    """From the rows' own support (K, 60) and x (K, 60) at the band centres: the mean share
+    of the height where the three best-shown rows show inside the image, 0.2 -> 0, 0.8 -> 1."""
+    inside = (x >= 0.0) & (x <= WORK_WIDTH - 1.0)
+    shares = np.count_nonzero((support >= SUPPORTED) & inside, axis=1) / N_BANDS
+    top = sorted(shares.tolist())[-CONFIDENCE_ROWS:]
+    best = sum(top) / len(top) if top else 0.0
+    return min(1.0, max(0.0, (best - CONFIDENCE_FLOOR) / (1.0 - 2.0 * CONFIDENCE_FLOOR)))
