@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import signal
 import socket
 import subprocess
@@ -135,13 +134,15 @@ def test_the_stand_in_rejects_what_arducopter_rejects(standin: Path) -> None:
 
 def test_the_stand_in_ends_with_its_parent(standin: Path, tmp_path: Path) -> None:
     base = free_base_port(1)
-    parent = Proc(["sh", "-c", f'cd {tmp_path} && "{standin}" --model quad --base-port {base} '
-                   '--serial0 tcp:0 & echo "child $!"; sleep 3'])  # fmt: skip
+    out = tmp_path / "standin.out"
+    script = (f'cd {tmp_path} && "{standin}" --model quad --base-port {base} --serial0 tcp:0 '
+              f'> {out} 2>&1 & echo "child $!"; '
+              f'until grep -q "SERIAL0 on TCP port {base}" {out}; do sleep 0.1; done')  # fmt: skip
+    parent = Proc(["sh", "-c", script])  # ends as soon as its SITL listens
     try:
         pid = int(parent.wait_for(r"^child (\d+)").group(1))
-        parent.wait_for(rf"SERIAL0 on TCP port {base}$")
-        assert parent.popen.wait(20) == 0  # the parent ends ...
-        assert wait_gone([pid]) == []  # ... and so does the SITL it started
+        assert parent.popen.wait(30) == 0
+        assert wait_gone([pid]) == []  # the SITL it started ends with it
     finally:
         parent.stop()
-    assert re.search("parent process ended", "\n".join(parent.lines))
+    assert "parent process ended" in out.read_text()
