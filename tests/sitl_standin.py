@@ -112,7 +112,8 @@ def parameters(args: argparse.Namespace) -> dict[str, float]:
     if EEPROM.exists():
         params.update(json.loads(EEPROM.read_text()))
     elif args.defaults:
-        params.update(read_defaults(args.defaults))
+        for path in args.defaults.split(","):  # SITL: in order, later files win
+            params.update(read_defaults(path))
     if args.sysid is not None:
         params["MAV_SYSID"] = float(args.sysid)
         print(f"Setting MAV_SYSID={args.sysid}")

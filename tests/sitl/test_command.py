@@ -14,8 +14,11 @@ from vehicles.sitl import command
 from vehicles.sitl.fleet import EEPROM, SitlAutopilots
 from vehicles.sitl.readiness import Readiness
 
-OPTIONS = command.SitlOptions(Path("/opt/ardupilot/build/sitl/bin/arducopter"), speedup=10.0,
-                              defaults=Path("/opt/copter.parm"))  # fmt: skip
+OPTIONS = command.SitlOptions(
+    Path("/opt/ardupilot/build/sitl/bin/arducopter"),
+    speedup=10.0,
+    defaults=(Path("/opt/copter.parm"), Path("/opt/mine.parm")),
+)
 
 
 def test_the_command_line_is_sim_vehicles() -> None:
@@ -23,7 +26,8 @@ def test_the_command_line_is_sim_vehicles() -> None:
     assert command.argv(OPTIONS, inst, wipe=True) == [
         "/opt/ardupilot/build/sitl/bin/arducopter", "--model", "quad",
         "--home", "-35.1000000,149.2000000,584,90", "-I", "2", "--sysid", "3",
-        "--speedup", "10", "--serial0", "tcp:0", "--defaults", "/opt/copter.parm", "--wipe",
+        "--speedup", "10", "--serial0", "tcp:0", "--defaults", "/opt/copter.parm,/opt/mine.parm",
+        "--wipe",
     ]  # fmt: skip
     assert command.ports(2) == (5780, 5782, 5783)
 
@@ -44,7 +48,8 @@ def test_the_stand_in_reads_that_command_line_as_sitl_does() -> None:
     p = sitl_standin.parser()
     args = p.parse_args(sitl_standin.attached(p, words))
     assert (args.model, args.instance, args.sysid, args.speedup) == ("quad", 4, 5, 10.0)
-    assert (args.serial0, args.defaults, args.wipe) == ("tcp:0", "/opt/copter.parm", True)
+    assert (args.serial0, args.wipe) == ("tcp:0", True)
+    assert args.defaults == "/opt/copter.parm,/opt/mine.parm"
     assert args.home == "-35.3000000,149.1000000,600,0"  # a southern home is no option
     assert sitl_standin.serial0_port(args) == 5800
     short = p.parse_args(sitl_standin.attached(p, ["-I3", "-M", "quad", "-O", "-1,2,3,4"]))

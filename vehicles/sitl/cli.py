@@ -49,7 +49,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--defaults",
         type=Path,
-        help="parameter defaults (default: copter.parm of "
+        action="append",
+        metavar="FILE",
+        help="parameter defaults, repeatable: later files win (default: copter.parm of "
         "the binary's ArduPilot tree, as sim_vehicle.py passes)",
     )
     p.add_argument("--speedup", type=float, default=1.0, help="SITL --speedup")
@@ -113,8 +115,9 @@ def _check(args: argparse.Namespace) -> None:
         raise SitlError(f"--count must be 1..254, not {args.count}")
     if not (args.binary.is_file() and os.access(args.binary, os.X_OK)):
         raise SitlError(f"--binary {args.binary}: not an executable file")
-    if args.defaults is not None and not args.defaults.is_file():
-        raise SitlError(f"--defaults {args.defaults}: no such file")
+    for path in args.defaults or []:
+        if not path.is_file():
+            raise SitlError(f"--defaults {path}: no such file")
     if not args.speedup > 0 or not args.ready_timeout > 0:
         raise SitlError("--speedup and --ready-timeout must be > 0")
     if not 1024 <= args.base_port <= 65535 - 10 * args.count:
@@ -129,15 +132,12 @@ def run(args: argparse.Namespace) -> int:
     from vehicles.sitl.fleet import Fleet, SitlAutopilots  # noqa: PLC0415
 
     _check(args)
-    defaults = args.defaults or command.default_params(args.binary)
-    if defaults is None:
+    found = command.default_params(args.binary)
+    defaults = [p.resolve() for p in args.defaults or ([found] if found else [])]
+    if not defaults:
         print("no --defaults and no copter.parm beside the binary: SITL's built-in parameters")
     options = command.SitlOptions(
-        args.binary.resolve(),
-        args.model,
-        defaults and defaults.resolve(),
-        args.speedup,
-        args.base_port,
+        args.binary.resolve(), args.model, tuple(defaults), args.speedup, args.base_port
     )
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):

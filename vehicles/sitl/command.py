@@ -2,7 +2,7 @@
 
 The flags are those of ``libraries/AP_HAL_SITL/SITL_cmdline.cpp``: ``--model``, ``--home
 LAT,LON,ALT,HDG``, ``-I N`` (adds 10·N to every port), ``--sysid`` (MAV_SYSID),
-``--defaults FILE``, ``--speedup``, ``--wipe`` and ``--serial0 tcp:0`` (SERIAL0 on TCP
+``--defaults FILE[,FILE...]``, ``--speedup``, ``--wipe`` and ``--serial0 tcp:0`` (SERIAL0 on TCP
 port base+0 without waiting for a client, as ``sim_vehicle.py`` runs it). ``--base-port``
 replaces 5760 + 10·N when a fleet must not use SITL's usual ports. SERIAL1 and SERIAL2
 keep SITL's defaults, TCP ports base+2 and base+3: spare MAVLink ports for a ground
@@ -75,7 +75,7 @@ class SitlOptions:
 
     binary: Path
     model: str = "quad"
-    defaults: Path | None = None
+    defaults: tuple[Path, ...] = ()  # SITL reads them in order (later files win)
     speedup: float = 1.0
     base_port: int = BASE_PORT
 
@@ -96,8 +96,8 @@ def argv(options: SitlOptions, instance: Instance, *, wipe: bool) -> list[str]:
         out += ["--base-port", str(ports(instance.index, options.base_port)[0])]
     out += ["-I", str(instance.index), "--sysid", str(instance.sysid)]
     out += ["--speedup", f"{options.speedup:g}", "--serial0", "tcp:0"]
-    if options.defaults is not None:
-        out += ["--defaults", str(options.defaults)]
+    if options.defaults:
+        out += ["--defaults", ",".join(str(path) for path in options.defaults)]
     if wipe:
         out.append("--wipe")
     return out

@@ -132,9 +132,12 @@ def _autopilots(spec: FleetSpec, log_dir: Path) -> SimAutopilots | SitlAutopilot
     if spec.binary is None:
         raise SitlError("the sitl backend needs a SITL binary")
     binary = spec.binary.resolve()  # SITL runs in its own folder: no relative paths
-    defaults = spec.defaults.resolve() if spec.defaults else command.default_params(binary)
+    found = spec.defaults.resolve() if spec.defaults else command.default_params(binary)
     options = command.SitlOptions(
-        binary, defaults=defaults, speedup=spec.speedup, base_port=free_base_port(spec.count)
+        binary,
+        defaults=(found,) if found else (),
+        speedup=spec.speedup,
+        base_port=free_base_port(spec.count),
     )
     return SitlAutopilots(options, homes, log_dir / "sitl", wipe=True)
 
