@@ -117,6 +117,19 @@ def test_no_frame_before_a_home_and_the_home_holds_in_flight() -> None:
     assert cam.counters.home_changes == 1
 
 
+def test_samples_that_are_not_numbers_make_no_frame() -> None:
+    cam = TelemetryCamera(CAMERA, hz=10.0)
+    cam.handle_home(Home(lat_deg=math.nan, valid=True))
+    assert cam.anchor is None
+    cam.handle_home(HOME)
+    pos, att = sample(1.0)
+    assert cam.handle_position(msgspec.structs.replace(pos, lat_deg=math.inf)) is None
+    assert cam.handle_attitude(msgspec.structs.replace(att, yaw_deg=math.nan)) is None
+    assert cam.counters.invalid == 2
+    cam.handle_position(pos)
+    assert cam.handle_attitude(att) is not None
+
+
 def test_a_rebooted_autopilot_starts_the_clock_again() -> None:
     cam = TelemetryCamera(CAMERA, hz=10.0)
     cam.handle_home(HOME)

@@ -207,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
         print(shell.report(), flush=True)
         print(
             f"camera {shell.vehicle} stopped: {c.captures} captures, {c.skipped} samples "
-            f"beyond {args.hz:g} Hz, {c.no_home} before a home",
+            f"beyond {args.hz:g} Hz, {c.no_home} before a home, {c.invalid} not numbers",
             flush=True,
         )
     return 0

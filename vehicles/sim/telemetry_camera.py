@@ -54,6 +54,7 @@ class Counters:
     no_home: int = 0  # pairs before any home: nothing to place the field by
     skipped: int = 0  # pairs beyond the frame rate
     home_changes: int = 0
+    invalid: int = 0  # samples with a value that is not a finite number
 
 
 class TelemetryCamera:
@@ -73,7 +74,7 @@ class TelemetryCamera:
         self._due: float | None = None
 
     def handle_home(self, home: Home) -> None:
-        if not home.valid:
+        if not home.valid or not _finite(home.lat_deg, home.lon_deg, home.alt_msl_m):
             return
         held = self.anchor
         if held is None or (self.landed and (held.lat_deg, held.lon_deg, held.alt_msl_m)
@@ -85,10 +86,18 @@ class TelemetryCamera:
         self.landed = status.landed
 
     def handle_position(self, position: Position) -> Capture | None:
+        p = position
+        if not _finite(p.time_boot_s, p.lat_deg, p.lon_deg, p.alt_msl_m, p.alt_rel_m):
+            self.counters.invalid += 1
+            return None
         self._position = position
         return self._pair()
 
     def handle_attitude(self, attitude: Attitude) -> Capture | None:
+        a = attitude
+        if not _finite(a.time_boot_s, a.roll_deg, a.pitch_deg, a.yaw_deg):
+            self.counters.invalid += 1
+            return None
         self._attitude = attitude
         return self._pair()
 
@@ -140,3 +149,7 @@ class TelemetryCamera:
             sprayer_on=False,
         )
         return camera_pose(sim, self.camera)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
