@@ -132,13 +132,7 @@ def run(args: argparse.Namespace) -> int:
     from vehicles.sitl.fleet import Fleet, SitlAutopilots  # noqa: PLC0415
 
     _check(args)
-    found = command.default_params(args.binary)
-    defaults = [p.resolve() for p in args.defaults or ([found] if found else [])]
-    if not defaults:
-        print("no --defaults and no copter.parm beside the binary: SITL's built-in parameters")
-    options = command.SitlOptions(
-        args.binary.resolve(), args.model, tuple(defaults), args.speedup, args.base_port
-    )
+    options = _options(args)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
@@ -169,6 +163,18 @@ def run(args: argparse.Namespace) -> int:
         raise SitlError(failure)
     print("stopped", flush=True)
     return 0
+
+
+def _options(args: argparse.Namespace) -> Any:
+    from vehicles.sitl import command  # noqa: PLC0415
+
+    found = command.default_params(args.binary)
+    defaults = [p.resolve() for p in args.defaults or ([found] if found else [])]
+    if not defaults:
+        print("no --defaults and no copter.parm beside the binary: SITL's built-in parameters")
+    return command.SitlOptions(
+        args.binary.resolve(), args.model, tuple(defaults), args.speedup, args.base_port
+    )
 
 
 def _workdir(args: argparse.Namespace, stack: contextlib.ExitStack) -> Path:
