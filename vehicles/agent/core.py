@@ -113,6 +113,7 @@ class VehicleCore:
         self._lost_source = ""
         self._setpoint_at: dict[str, float] = {}
         self._model_version = 0  # counts the model's updates: a safety check stays valid
+        self.conflict = ""  # another vehicle agent answers for our id: who (see fabric.presence)
         auth = config.authority
         self.fleet = fleet
         self._keys = {name: signing.decode_key(p.key) for name, p in auth.sources.items()}
@@ -132,8 +133,16 @@ class VehicleCore:
         attachment: bytes | None = None,
     ) -> list[Effect]:
         """A payload from ``uav/<id>/cmd/<key_name>`` (published on ``key_expr``: a fleet
-        command's is ``uav/*/cmd/<name>``), with its put's attachment (a signature)."""
+        command's is ``uav/*/cmd/<name>``), signed in front of its payload (or in its
+        put's ``attachment``)."""
         self._now = now
+        if payload[:1] == signing.FRAMED:
+            try:
+                attachment, payload = signing.unframe(payload)
+            except signing.SignatureError as exc:
+                self.rejected["signature"] += 1  # no source to answer: logged and counted
+                log.warning("command on %s dropped: %s", key_name, exc)
+                return self._drain()
         req = self._admit(key_name, payload, now, wall, key_expr, attachment)
         if req is not None:
             self._apply(self.executor.submit(req, now), now)
@@ -500,6 +509,13 @@ class VehicleCore:
         if not gcs and cl.rtl_after_s > 0:
             self._rtl_at = now + cl.rtl_after_s
 
+    def handle_conflict(self, text: str, now: float) -> list[Effect]:
+        """Another vehicle agent answers for this vehicle (``text`` says who), or no longer
+        (``text`` empty): the status says so at once."""
+        self._now = now
+        self.conflict = text
+        return self._drain()
+
     def handle_agent(self, name: str, online: bool, now: float) -> list[Effect]:
         """Liveliness of ``agents/<name>/alive`` changed."""
         self._now = now
@@ -527,7 +543,8 @@ class VehicleCore:
         m = self.model
         holder = self.executor.holder(now)
         # what a status sample is published early for; the sample itself is built only then
-        key = (m.custom_mode, m.armed, m.link_up, m.landed, holder.source if holder else "")
+        key = (m.custom_mode, m.armed, m.link_up, m.landed, holder.source if holder else "",
+               self.conflict)  # fmt: skip
         if now >= self._next_slow or key != self._last_status:
             period = 1.0 / self.config.rates.slow_hz
             self._next_slow = (
@@ -564,6 +581,7 @@ class VehicleCore:
             mav.MavState._value2member_map_ else str(m.system_status),
             last_text=texts[-1].text if texts else "",
             controller=holder.source if holder else "",
+            conflict=self.conflict,
             prearm_ok=m.prearm_ok,
             rejected=dict(self.rejected) | ({"duplicate": self.executor.duplicates}
                                             if self.executor.duplicates else {}),
