@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import sitl_standin
 
 from fabric.messages import Gps, Home, Status
 from vehicles.geo import latlon_to_offset
+from vehicles.sitl import cli as sitl_cli
 from vehicles.sitl import command
 from vehicles.sitl.fleet import EEPROM, SitlAutopilots
 from vehicles.sitl.readiness import Readiness
@@ -113,6 +115,17 @@ def test_wipe_only_where_an_instance_starts_for_the_first_time(tmp_path: Path) -
     assert "--sysid 2" in said[1]
     assert [ap.workdir for ap in started] == [tmp_path / "run" / "1", tmp_path / "run" / "2"]
     assert started[1].gcs == ("tcp:127.0.0.1:5772", "tcp:127.0.0.1:5773")
+
+
+def test_the_agents_get_the_session_flags_but_not_the_listen_endpoint() -> None:
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    sitl_cli.add_parser(sub)
+    args = parser.parse_args(["sitl", "--binary", "x", "--fleet", "farm-2", "--connect",
+                              "tcp/10.0.0.1:7447", "--listen", "tcp/0.0.0.0:7448",
+                              "--no-multicast"])  # fmt: skip
+    assert sitl_cli.session_argv(args) == [
+        "--fleet", "farm-2", "--connect", "tcp/10.0.0.1:7447", "--no-multicast"]  # fmt: skip
 
 
 def _feed(r: Readiness, **samples: object) -> str | None:

@@ -18,17 +18,9 @@ from fabric import session
 DEFAULT_READY_TIMEOUT_S = 300.0
 # session flags passed on to every vehicle agent as given (--listen stays ours)
 SESSION_FLAGS = (
-    "mode",
-    "zenoh_config",
-    "lease_ms",
-    "credentials",
-    "tls_ca",
-    "tls_cert",
-    "tls_key",
-    "user",
-    "password_file",
-    "sign_key",
-)
+    "mode", "fleet", "zenoh_config", "lease_ms", "credentials", "tls_ca", "tls_cert", "tls_key",
+    "user", "password_file", "sign_key",
+)  # fmt: skip
 
 
 def _home(text: str) -> Any:

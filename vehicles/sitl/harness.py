@@ -18,7 +18,7 @@ import zenoh
 
 from fabric.client import Client
 from fabric.router import Router
-from fabric.session import Profile, free_port, open_session
+from fabric.session import DEFAULT_FLEET, Profile, free_port, open_session
 from vehicles.sitl import command
 from vehicles.sitl.fleet import Fleet, FleetVehicle, SimAutopilots, SitlAutopilots, SitlError
 
@@ -66,8 +66,9 @@ class RunningFleet:
 
     @property
     def connect_args(self) -> list[str]:
-        """The session flags of a ``uav`` process joining this fleet (an agent under test)."""
-        return ["--connect", self.endpoint, "--no-multicast"]
+        """The session flags of a ``uav`` process joining this fleet (an agent under test);
+        the fleet name is explicit, so a ``UAV_FLEET`` in the environment does not split it."""
+        return ["--connect", self.endpoint, "--no-multicast", "--fleet", DEFAULT_FLEET]
 
     @property
     def ids(self) -> list[str]:
