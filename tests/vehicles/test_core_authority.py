@@ -46,7 +46,7 @@ def put(pair: Pair, name: str, payload: bytes, attachment: bytes | None) -> None
 
 
 def refusal(pair: Pair, cid: str) -> tuple[str, str]:
-    ack = pair.terminal(cid)
+    ack = pair.terminal(cid) or pair.terminal(f"claimed:{cid}")  # under the vehicle's source
     assert ack is not None, pair.statuses(cid)
     return ack.status, ack.detail
 
@@ -63,7 +63,7 @@ def sign(source: str, key: bytes, payload: bytes, name: str = "get_position",
     ("source", "key", "signer", "anonymous", "reason", "counter"),
     [
         ("operator", None, None, True, "source 'operator' is reserved", "unsigned"),
-        ("vehicle", None, None, True, "source 'vehicle' is reserved", "unsigned"),
+        ("vehicle", None, None, True, "source 'vehicle' is reserved", "reserved"),
         ("croprow-1", None, None, True, "source 'croprow-1' is reserved", "unsigned"),
         ("stranger", None, None, False, "accepts only commands signed", "unsigned"),
         ("stranger", OPERATOR_KEY, "stranger", True, "'stranger' is not trusted", "signature"),
