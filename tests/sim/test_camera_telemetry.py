@@ -196,7 +196,7 @@ def test_the_croprow_agent_follows_a_row_over_uav_camera(
         assert first.time_boot_s is not None
         assert first.pose is not None
         agent = Proc([*UAV, "agent", "croprow", "--vehicle", "1", "--rows", "5", "--row-heading",
-                      "0", "--connect", router, "--no-multicast"])  # fmt: skip
+                      "0", "--start", "now", "--connect", router, "--no-multicast"])  # fmt: skip
         telemetry_fleet.append(agent)
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and state["rows"] < 1:
