@@ -142,3 +142,16 @@ class StopAgentsArgs(Args, frozen=True):
 class StartMissionArgs(Args, frozen=True):
     # the mission agent to start, by name (croprow-1) or kind (croprow); "": any of them
     agent: Annotated[str, Meta(pattern="^([a-z0-9][a-z0-9-]{0,31})?$")] = ""
+
+
+ParamName = Annotated[str, Meta(pattern=r"^[A-Z][A-Z0-9_]{0,15}$")]
+"""An ArduPilot parameter name: upper case, digits and underscores, at most 16 characters."""
+
+
+class GetParamArgs(Args, frozen=True):
+    name: ParamName
+
+
+class SetParamArgs(Args, frozen=True):
+    name: ParamName
+    value: Annotated[float, Meta(ge=-3.4e38, le=3.4e38)]  # a float32 (no NaN, no infinity)
