@@ -6,8 +6,9 @@ missing ``--model`` likewise) and serves one simulated copter (``vehicles.sim``)
 given ``--sysid``, ``--home`` and ``--speedup`` on the ports SITL would use: SERIAL0, 1
 and 2 on TCP ``5760 + 10·I``, ``+2``, ``+3`` (or ``--base-port``). As SITL does, it keeps
 its parameters in ``eeprom.bin`` in its working folder (``--wipe`` erases it, ``--defaults``
-seeds it) and ends when its parent process ends. Not modelled: the home's heading (the
-copter boots facing north) and every option that only matters to other simulators.
+seeds it; the simulator's parameters take them) and ends when its parent process ends.
+Not modelled: the home's heading (the copter boots facing north), SITL's own ``SIM_*``
+parameters, and every option that only matters to other simulators.
 
 ``UAV_SITL_STANDIN_EKF_DELAY`` sets the simulated seconds until GUIDED arming is possible
 (default 5; the real SITL takes about 40).
@@ -154,6 +155,19 @@ def check(args: argparse.Namespace) -> None:
         fail(f"bad speedup {args.speedup}")
 
 
+def apply_parameters(vehicle: SimVehicle, params: dict[str, float]) -> None:
+    """The stored parameters in effect, as SITL loads eeprom.bin; unknown ones are
+    ignored, as SITL ignores them in a defaults file."""
+    store = vehicle.params.store
+    for name, value in params.items():
+        if store.index_of(name) is None:
+            if not name.startswith("SIM_"):  # SITL's simulator, not the vehicle's
+                print(f"Ignored unknown param {name}")
+        else:
+            store.set(name, value)
+    vehicle.set_config(store.config(vehicle.cfg))
+
+
 def serial0_port(args: argparse.Namespace) -> int:
     """SITL's: ``--base-port`` as given, else 5760 shifted by 10 per instance."""
     return int(args.base_port) if args.base_port is not None else BASE_PORT + 10 * args.instance
@@ -167,7 +181,9 @@ def serve(args: argparse.Namespace, params: dict[str, float]) -> None:
         sysid=sysid, home=parse_home(args.home), ekf_delay_s=delay, epoch_s=time.time()
     )
     clock = SimClock(args.speedup)
-    server = SimServer([SimVehicle(cfg, clock.now())], clock, "127.0.0.1")
+    vehicle = SimVehicle(cfg, clock.now())
+    apply_parameters(vehicle, params)
+    server = SimServer([vehicle], clock, "127.0.0.1")
     parent = os.getppid()
 
     def watch_parent(_now: float) -> None:

@@ -19,5 +19,5 @@ def standin(tmp_path: Path) -> Path:
 @pytest.fixture
 def copter_parm(tmp_path: Path) -> Path:
     path = tmp_path / "copter.parm"
-    path.write_text("# as Tools/autotest/default_params/copter.parm\nFRAME_CLASS 1\nRTL_ALT 1500\n")
+    path.write_text("# as Tools/autotest/default_params/copter.parm\nFRAME_CLASS 1\nRTL_ALT_M 12\n")
     return path

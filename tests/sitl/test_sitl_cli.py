@@ -34,6 +34,20 @@ def heartbeat_sysid(port: int, timeout_s: float = 10.0) -> int:
     raise AssertionError(f"no heartbeat on port {port}")
 
 
+def read_param(port: int, name: str, timeout_s: float = 10.0) -> float:
+    """A parameter's value read over a SITL serial port, as a ground station reads it."""
+    codec = mav.Codec(255, 190)
+    deadline = time.monotonic() + timeout_s
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout_s) as sock:
+        sock.sendall(codec.pack("PARAM_REQUEST_READ", target_system=0, target_component=0,
+                                param_id=name.encode(), param_index=-1))  # fmt: skip
+        while time.monotonic() < deadline:
+            for msg in codec.parse(sock.recv(4096)):
+                if msg.get_type() == "PARAM_VALUE" and mav.text_of(msg.param_id) == name:
+                    return float(msg.param_value)
+    raise AssertionError(f"no PARAM_VALUE {name} on port {port}")
+
+
 def wait_gone(pids: list[int], timeout_s: float = 15.0) -> list[int]:
     deadline = time.monotonic() + timeout_s
     left = pids
@@ -67,7 +81,8 @@ def test_two_sitl_copters_get_ready_and_stop_on_ctrl_c(
             assert f"Setting MAV_SYSID={vid}" in sitl_log
             assert f"SERIAL0 on TCP port {port}" in sitl_log
             stored = json.loads((work / vid / "eeprom.bin").read_text())
-            assert stored["RTL_ALT"] == 1500.0  # --defaults reached the autopilot
+            assert stored["RTL_ALT_M"] == 12.0  # --defaults reached the autopilot ...
+            assert read_param(port + 3, "RTL_ALT_M") == 12.0  # ... and are in effect
         listed = json.loads(port_file.read_text())["vehicles"]
         assert [v["gcs"][0] for v in listed] == [
             f"tcp:127.0.0.1:{p + 2}" for p in (base, base + 10)
