@@ -62,6 +62,7 @@ from vehicles.agent.config import VehicleConfig
 from vehicles.agent.core import AckPublish, Effect, Executed, MavOut, TelemetryOut, VehicleCore
 from vehicles.agent.flightlog import FlightLog
 from vehicles.agent.flow import Emit
+from vehicles.agent.gcs import GcsPorts
 from vehicles.agent.link import (
     LinkClosedError,
     LinkError,
@@ -110,6 +111,7 @@ class VehicleAgent:
         self.codec = self._new_codec(config.system_id or 1)
         self._retry_at = 0.0
         self._backoff = 0
+        self.gcs = GcsPorts(config.gcs) if config.gcs else None  # the MAVLink router
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
         self.flight_log = FlightLog(self.log_path, config.log_max_bytes, config.log_keep)
         self.identity = AgentIdentity(host=socket.gethostname(), pid=os.getpid(),
@@ -256,9 +258,14 @@ class VehicleAgent:
         link = self.link
         fds: list[Any] = [self._wake_r] + ([link] if link else [])
         pending = [link] if link is not None and link.pending else []
+        if self.gcs is not None:
+            fds += self.gcs.fds()
+            pending += self.gcs.writable()
         readable, writable, _ = select.select(fds, pending, [], min(timeout, 0.5))
         if self._wake_r in readable:
             self._drain_wake()
+        if self.gcs is not None:
+            self._serve_gcs(self.gcs, readable, writable)
         self._publish()  # acks of the commands run on zenoh's thread: someone waits on them
         if writable:
             self._flush_link()
@@ -347,6 +354,9 @@ class VehicleAgent:
                 self._key_autopilot(self.mavsign, was_up, sysid)
             else:
                 self._unkeyed.check(self.codec)
+        if self.gcs is not None:
+            self.gcs.router.agent_is(sysid or self.codec.src_system)
+            self.gcs.from_autopilot(msgs)
 
     def _new_codec(self, system_id: int) -> mav.Codec:
         if self.mavsign is not None:
@@ -362,6 +372,24 @@ class VehicleAgent:
         if setup is not None:
             self._write(setup)
         mavsign.check()
+
+    # --- ground stations (the loop thread) ----------------------------------------------
+
+    def _serve_gcs(self, gcs: GcsPorts, readable: list[Any], writable: list[Any]) -> None:
+        heard = gcs.serve(readable, writable, self._to_autopilot)
+        if heard:
+            with self.lock:
+                self._dispatch(self.core.handle_gcs(heard, time.monotonic()))
+
+    def _to_autopilot(self, frame: bytes) -> None:
+        """A ground station's frame, as it came (its own sequence and signature)."""
+        with self.lock:
+            if self.link is None or self._link_error:
+                return
+            try:
+                self.link.write(frame)
+            except LinkClosedError as exc:
+                self._link_error = str(exc)
 
     # --- what the loop thread publishes -------------------------------------------------
 
@@ -402,5 +430,7 @@ class VehicleAgent:
             if self.link is not None:
                 self.link.close()
                 self.link = None
+        if self.gcs is not None:
+            self.gcs.close()
         self._wake_r.close()
         self._wake_w.close()
