@@ -197,7 +197,9 @@ def test_uav_sim_publishes_posed_frames_in_simulated_time(
             assert seqs == sorted(seqs)
             assert times == sorted(times)
             rate = (seqs[-1] - seqs[0]) / (times[-1] - times[0])  # frames per simulated second
-            assert rate == pytest.approx(10.0, rel=0.15)
+            # never faster than --camera-hz; a loaded machine drops frames rather than queue
+            # them (8 Hz seen with other suites beside it), so only a floor below
+            assert 5.0 <= rate <= 10.0 * 1.15
             assert got[0].image.shape == (240, 320, 3)
             assert got[0].pose is not None
             # the NoIR frame of vehicle b is reproduced exactly from its pose and the field
