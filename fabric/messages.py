@@ -194,6 +194,9 @@ class Status(Telemetry, kw_only=True):
     conflict: str = ""  # another vehicle agent answers for this id in this fleet: who
     mission_start: str = ""  # id of the last start_mission accepted ("" none since boot)
     mission_start_agent: str = ""  # the mission agent it names ("": any of this vehicle's)
+    # SYS_STATUS's prearm-check health bit: the autopilot's own checks pass (None: the
+    # autopilot does not report it)
+    prearm_ok: bool | None = None
 
 
 class Home(Telemetry, kw_only=True):

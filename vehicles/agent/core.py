@@ -787,6 +787,7 @@ class VehicleCore:
             last_text=texts[-1].text if texts else "",
             controller=holder.source if holder else "",
             conflict=self.conflict,
+            prearm_ok=m.prearm_ok,
             rejected=dict(self.rejected + self.executor.refused)
             | ({"duplicate": self.executor.duplicates} if self.executor.duplicates else {}),
             mission_start=start_id, mission_start_agent=start_agent,
