@@ -14,6 +14,7 @@ import queue
 import re
 import socket
 import subprocess
+import time
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -171,6 +172,11 @@ def _check_commands(sessions: dict[str, zenoh.Session], logs: dict[str, Path]) -
         sent[fleet] += [one.id, every.handles["1"].id]
     for fleet in FLEETS:
         assert _log_markers(logs[fleet]) == {f"to-1-{fleet}", f"to-all-{fleet}"}, fleet
+        # this subscriber's callbacks run apart from the client's: its copy of the last
+        # ack may come a moment after the client's handle resolved
+        deadline = time.monotonic() + 10.0
+        while not set(sent[fleet]) <= set(heard[fleet]) and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert set(heard[fleet]) == set(sent[fleet])  # no ack from the other fleet
     for sub in subs:
         sub.undeclare()
