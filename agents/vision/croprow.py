@@ -2,9 +2,12 @@
 
 Two methods share one result type:
 
-- ``"default"``: the periodic row model of ``agents.vision.rowmodel`` (spectral comb fit with a
-  curved centre row, perspective spacing and sub-pixel phase). Works at 320x240 whatever
-  the frame size; the geometry is scaled back to the frame.
+- ``"default"``: the row model of ``agents.vision.rowmodel`` (straight rows through a
+  vanishing point found by a coherent comb search, each fitted to its plants, and the
+  centre row followed where it bends). Works at 320x240 whatever the frame size; the
+  geometry is scaled back to the frame. A ``View`` (the camera's tilt and field of view)
+  narrows the search to the convergence that camera sees; without one it is read from
+  the image.
 - ``"thesis"``: the thesis pipeline of ``agents.vision.hough`` at the frame's own resolution.
 
 Coordinates are frame pixels, x to the right, y down, pixel centres at integers. The row
@@ -22,7 +25,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from agents.vision import hough, rowmodel
+from agents.vision import hough, rowmodel, vanishing
 from agents.vision.frame import check_frame
 
 Method = Literal["default", "thesis"]
@@ -32,8 +35,27 @@ U8 = npt.NDArray[np.uint8]
 DEFAULT_MIN_CONFIDENCE = 0.1
 MAX_ROWS = rowmodel.MAX_ROWS
 SUPPORTED = rowmodel.SUPPORTED
-_SAMPLE_ROWS = np.arange(0, rowmodel.WORK_HEIGHT, 4, dtype=np.float64)
-_SAMPLE_IDX = _SAMPLE_ROWS.astype(np.intp)
+# The default method's rows are sampled at the work image's top and bottom rows and at the
+# band centres between them (straight rows, so the ends are exact extrapolations).
+_SAMPLE_ROWS = np.concatenate([[0.0], rowmodel.BAND_CENTRES, [rowmodel.WORK_HEIGHT - 1.0]])
+_SAMPLE_BAND = np.concatenate([[0], np.arange(rowmodel.N_BANDS), [rowmodel.N_BANDS - 1]])
+
+
+@dataclass(frozen=True, slots=True)
+class View:
+    """What the camera's configuration says about the rows' geometry: ``tilt_deg`` from
+    nadir and the vertical field of view ``fov_deg``. Rows on flat ground meet at the
+    horizon, which gives their convergence (``agents.vision.vanishing``); the search allows
+    ``pitch_tolerance_deg`` either way (an unstabilised camera pitches with the vehicle)."""
+
+    fov_deg: float
+    tilt_deg: float
+    pitch_tolerance_deg: float = 15.0
+
+    def q_range(self) -> tuple[float, float]:
+        lo = max(self.tilt_deg - self.pitch_tolerance_deg, -80.0)
+        hi = min(self.tilt_deg + self.pitch_tolerance_deg, 80.0)
+        return vanishing.convergence(self.fov_deg, lo), vanishing.convergence(self.fov_deg, hi)
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,17 +130,21 @@ def detect_rows(
     frame: U8,
     method: Method = "default",
     *,
-    spectral: rowmodel.SpectralParams | None = None,
+    view: View | None = None,
     thesis: hough.ThesisParams | None = None,
     min_confidence: float = DEFAULT_MIN_CONFIDENCE,
 ) -> RowDetection:
     """Detect crop rows in a (H, W, 3|4) uint8 BGR(A) frame.
 
-    ``min_confidence`` (default method): below this confidence the frame has no rows.
+    ``view`` (default method): the camera's tilt and field of view, when known; without it
+    the geometry (a forward camera's vanishing point, a nadir camera's parallel rows) is
+    read from the image. ``min_confidence`` (default method): below this confidence the
+    frame has no rows.
     """
     f = check_frame(frame)
     if method == "default":
-        return _from_model(f, rowmodel.fit_rows(f, spectral), min_confidence)
+        q_range = view.q_range() if view is not None else None
+        return _from_model(f, rowmodel.fit_rows(f, q_range), min_confidence)
     if method == "thesis":
         return _from_lines(f, hough.detect_lines(f, thesis))
     raise ValueError(f"unknown crop-row method {method!r}; choose from {', '.join(METHODS)}")
@@ -135,7 +161,7 @@ def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> R
         return empty
     sx, sy = _scale(frame)
     ks = model.row_offsets
-    xs = (model.row_x[:, _SAMPLE_IDX] + 0.5) * sx - 0.5
+    xs = (_ends(model.row_x) + 0.5) * sx - 0.5
     inside = (xs >= 0.0) & (xs <= w - 1)
     share = inside.mean(axis=1)
     keep = np.flatnonzero(share >= 0.25)
@@ -153,7 +179,7 @@ def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> R
     last = (vis.shape[1] - np.argmax(vis[:, ::-1], axis=1)).tolist()
     conf = (model.confidence * share[keep]).tolist()
     offs = ks[keep].tolist()
-    support = model.row_support[keep][:, _SAMPLE_IDX // rowmodel.BAND_ROWS]
+    support = model.row_support[keep][:, _SAMPLE_BAND]
     support.setflags(write=False)
     rows = tuple(
         CropRow(pts[i, first[i] : last[i]], conf[i], offs[i], support[i, first[i] : last[i]])
@@ -162,6 +188,15 @@ def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> R
     mid = int(np.argmin(np.abs(ys - (h - 1) / 2.0)))
     near = int(np.argmin(np.abs(xs[keep, mid] - (w - 1) / 2.0)))
     return RowDetection(w, h, "default", rows, near, model.confidence, model)
+
+
+def _ends(x: F64) -> F64:
+    """(K, 32) x at ``_SAMPLE_ROWS`` from (K, 30) x at the band centres: the end rows
+    extended along the end segments."""
+    c = rowmodel.BAND_CENTRES
+    top = x[:, :1] + (x[:, 1:2] - x[:, :1]) * (_SAMPLE_ROWS[0] - c[0]) / (c[1] - c[0])
+    bottom = x[:, -1:] + (x[:, -1:] - x[:, -2:-1]) * (_SAMPLE_ROWS[-1] - c[-1]) / (c[-1] - c[-2])
+    return np.concatenate([top, x, bottom], axis=1)
 
 
 def _from_lines(frame: U8, lines: list[hough.Line]) -> RowDetection:

@@ -1,0 +1,219 @@
+"""Each crop row's own straight line: the vanishing-point comb moved onto the plants.
+
+Theory of operation
+-------------------
+The search (``agents.vision.vanishing``) gives a comb of straight rows through one
+vanishing point, equally spaced. Real rows are not exactly that (sowing, a camera's roll,
+lens distortion): in CRDLD's labels adjacent gaps at one image row differ by 10 % in the
+median image. Each row is measured where its plants are:
+
+1. Observation: around each row's current x in each 8-row band, the centroid of the
+   vegetation index (chromatic excess green, not mean-removed) under a Gaussian window of
+   ``SIGMA`` spacings (it sees this row, not its neighbours), and the window's mean
+   vegetation (its *mass*). A centroid is biased towards the middle of a window that sees
+   only soil or a cut-off row: bands where the window leaves the image do not count.
+2. The comb again, by least squares: ``x = c0 + k d0 + t (c1 + k d1)`` is linear in its four
+   numbers and is exactly a comb of straight rows meeting at one point (where
+   ``d0 + t d1 = 0``); weights are the masses times the spacing (near bands are surer), with
+   a Tukey reweighting so a weed patch or a gap moves little.
+3. Each row alone, observed again around the refitted comb: a robust weighted line
+   ``x = a + b t`` of its own centroids. A row whose observations cannot fix a line keeps
+   the comb's.
+
+Measured on the development data (``uav croprow score``, mean score): CRDLD 0.69 with each
+row on its own line (the search's comb alone: 0.67). A quadratic per row loses (CRDLD
+0.65): the rows of a forward camera are straight, and a curve follows leaves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from agents.vision import loess
+from agents.vision.vanishing import Comb
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+INTP = npt.NDArray[np.intp]
+WIDTH = 320
+HEIGHT = 240
+XC = (WIDTH - 1) / 2.0
+BAND_ROWS = 8
+N_BANDS = HEIGHT // BAND_ROWS
+T: F64 = (np.arange(N_BANDS) * BAND_ROWS + (BAND_ROWS - 1) / 2.0 - (HEIGHT - 1) / 2.0) / HEIGHT
+SIGMA = 0.2  # observation window, in spacings
+STEP = 1.0 / 12.0
+EDGE = 0.3  # a band counts when the row lies this many spacings inside the image
+MIN_SPACING = 3.0  # px: nearer the vanishing point the rows merge
+MIN_BANDS = 3  # a row is reported when it is inside the image over this many bands
+MAX_ROWS = 12  # on each side of row 0
+MAX_SHIFT = 0.35  # spacings a row may move from the comb
+BEND_SPAN = 0.22  # LOESS half-width of the common bend, in log(v + 60) (40 px at mid-height)
+BEND_NOISE = 1.0  # soft threshold of the bend, in its own scatter
+
+
+@dataclass(frozen=True, slots=True)
+class Lines:
+    """Rows ``ks`` (K,) intp (0: the comb's row nearest the image centre, negative to the
+    left), their x (K, 30) float64 at the band centres in work pixels, their window's mean
+    vegetation index ``mass`` (K, 30) float64 >= 0 there; the refitted comb's row 0
+    ``centre`` (30,) float64 and ``spacing`` (30,) float64 >= 1."""
+
+    ks: INTP
+    x: F64
+    mass: F64
+    centre: F64
+    spacing: F64
+
+
+@cache
+def _window() -> tuple[F32, F32]:
+    """Sample positions u (m,) in spacings and (m, 2): the normalised Gaussian and u times it
+    (one product gives a window's mass and first moment)."""
+    u = np.arange(-3.0 * SIGMA, 3.0 * SIGMA + 1e-9, STEP)
+    g = np.exp(-0.5 * (u / SIGMA) ** 2)
+    g /= g.sum()
+    return u.astype(np.float32), np.stack([g, g * u], axis=1).astype(np.float32)
+
+
+@cache
+def _band_index(n: int) -> F32:
+    return np.repeat(np.arange(N_BANDS, dtype=np.float32)[:, None], n, axis=1)
+
+
+def _observe(veg: F32, x: F64, spacing: F64) -> tuple[F64, F64]:
+    """Centroids (K, 30) and masses (K, 30) of the vegetation around lines at ``x``."""
+    u, moments = _window()
+    k, m = x.shape[0], len(u)
+    at = x.T.astype(np.float32)[:, :, None] + (spacing.astype(np.float32)[:, None, None] * u)
+    sampled = cv2.remap(veg, at.reshape(N_BANDS, k * m), _band_index(k * m), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT)  # fmt: skip
+    mom = (np.asarray(sampled, np.float32).reshape(N_BANDS * k, m) @ moments).astype(np.float64)
+    mass = mom[:, 0].reshape(N_BANDS, k)
+    shift = mom[:, 1].reshape(N_BANDS, k) / np.maximum(mass, 1e-12)
+    return x + (shift * spacing[:, None]).T, mass.T
+
+
+def masses(veg: F32, x: F64, spacing: F64) -> F64:
+    """(K, 30) mean vegetation index of ``veg`` under the observation window around lines
+    at ``x`` (K, 30) with ``spacing`` (30,)."""
+    return _observe(veg, x, spacing)[1]
+
+
+def _weights(x: F64, mass: F64, spacing: F64) -> F64:
+    """Mass times spacing where the window lies inside the image, else 0."""
+    margin = EDGE * spacing
+    ok = (x >= margin) & (x <= WIDTH - 1.0 - margin) & (spacing > MIN_SPACING)
+    out: F64 = np.where(ok, mass * spacing, 0.0)
+    return out
+
+
+def _tukey(res: F64, w: F64) -> F64:
+    """Bisquare weights: the scale is 5 weighted mean absolute residuals (about 4 sigma)."""
+    scale = 5.0 * float((w * res).sum()) / max(float(w.sum()), 1e-12) + 1e-6
+    out: F64 = w * np.square(np.maximum(1.0 - np.square(res / scale), 0.0))
+    return out
+
+
+_POWERS = np.stack([np.ones_like(T), T, T * T], axis=1)  # (30, 3)
+_PAIRS = np.array([(0, 0), (1, 0), (0, 1), (1, 1)])  # (k power, t power) of c0, d0, c1, d1
+
+
+def _solve_comb(obs: F64, w: F64, kp: F64) -> F64 | None:
+    """The comb's (c0, d0, c1, d1) by weighted least squares; ``kp`` (3, K): k ** 0..2."""
+    s = kp @ (w @ _POWERS)  # s[i, j] = sum w k^i t^j
+    r = kp[:2] @ ((w * obs) @ _POWERS[:, :2])
+    p, q = _PAIRS[:, 0], _PAIRS[:, 1]
+    normal = s[p[:, None] + p[None, :], q[:, None] + q[None, :]]
+    if not abs(np.linalg.det(normal)) > 1e-9 * max(float(s[0, 0]), 1e-300) ** 4:
+        return None
+    out: F64 = np.linalg.solve(normal, r[p, q])
+    return out
+
+
+def _fit_comb(obs: F64, w: F64, ks: F64) -> tuple[F64, F64] | None:
+    """The robust least-squares comb: (centre (30,), spacing (30,)) relative to ``XC``, or
+    None when the weights cannot fix it."""
+    kp = np.stack([np.ones_like(ks), ks, ks * ks])
+    coef = _solve_comb(obs, w, kp)
+    if coef is None:
+        return None
+    fit = (coef[0] + coef[2] * T)[None, :] + ks[:, None] * (coef[1] + coef[3] * T)[None, :]
+    again = _solve_comb(obs, _tukey(np.abs(obs - fit), w), kp)
+    coef = coef if again is None else again
+    return coef[0] + coef[2] * T, coef[1] + coef[3] * T
+
+
+def _line_fit(obs: F64, w: F64, x: F64) -> F64:
+    """Per row, the weighted line ``a + b t`` of ``obs`` at every band (``x`` where the
+    weights cannot fix one)."""
+    s = w @ _POWERS  # (K, 3): sum w, w t, w t^2
+    r = (w * obs) @ _POWERS[:, :2]
+    det = s[:, 0] * s[:, 2] - s[:, 1] * s[:, 1]
+    ok = det > 1e-6 * np.maximum(s[:, 0] * s[:, 0], 1e-300)
+    slope = np.where(ok, (s[:, 0] * r[:, 1] - s[:, 1] * r[:, 0]) / np.where(ok, det, 1.0), 0.0)
+    inter = (r[:, 0] - slope * s[:, 1]) / np.maximum(s[:, 0], 1e-300)
+    out: F64 = np.where(ok[:, None], inter[:, None] + slope[:, None] * T[None, :], x)
+    return out
+
+
+@cache
+def _layout() -> loess.LoessLayout:
+    """LOESS over log(v + 60): a span that shrinks towards the horizon, as the ground does."""
+    v = (T * HEIGHT + (HEIGHT - 1) / 2.0).tolist()
+    return loess.layout(tuple(np.log(np.asarray(v) + 60.0).tolist()), BEND_SPAN)
+
+
+def _bend(res: F64, w: F64) -> F64:
+    """(30,) the rows' common bend: their weighted mean residual from their lines, band by
+    band, smoothed (robust LOESS) and shrunk by its own scatter (soft threshold at
+    ``BEND_NOISE`` times it), so that only a bend all rows share and the data carry
+    survives: a field that curves, not the leaves of one plant."""
+    total = w.sum(axis=0)
+    mean = (w * res).sum(axis=0) / np.maximum(total, 1e-12)
+    smooth = loess.smooth(_layout(), mean, total, 1)
+    scatter = float(np.sqrt((total * (mean - smooth) ** 2).sum() / max(float(total.sum()), 1e-12)))
+    out: F64 = np.sign(smooth) * np.maximum(np.abs(smooth) - BEND_NOISE * scatter, 0.0)
+    return out
+
+
+def _rows(comb: Comb) -> F64:
+    """The offsets of the comb's rows that are inside the image over ``MIN_BANDS`` bands."""
+    kmax = min(MAX_ROWS, int(np.ceil(1.5 * WIDTH / max(comb.spacing, 1.0))))
+    ks = np.arange(-kmax, kmax + 1, dtype=np.float64)
+    x = comb.rows_x(ks, T)
+    inside = (x >= 0.0) & (x <= WIDTH - 1.0) & ((1.0 + comb.q * T) * comb.spacing > MIN_SPACING)
+    out: F64 = ks[np.count_nonzero(inside, axis=1) >= MIN_BANDS]
+    return out
+
+
+def fit(veg: F32, comb: Comb) -> Lines:
+    """Fit the rows of ``comb`` to ``veg`` (30, 320) float32 >= 0, the vegetation index of
+    the work image's 8-row bands."""
+    ks = _rows(comb)
+    spacing = np.maximum(comb.spacing * (1.0 + comb.q * T), 1.0)
+    centre = comb.rows_x(np.zeros(1), T)[0]
+    if not len(ks):
+        return Lines(np.zeros(0, np.intp), np.zeros((0, N_BANDS)), np.zeros((0, N_BANDS)),
+                     centre, spacing)  # fmt: skip
+    x = comb.rows_x(ks, T)
+    obs, mass = _observe(veg, x, spacing)
+    fitted = _fit_comb(obs - XC, _weights(x, mass, spacing), ks)
+    if fitted is not None:
+        centre, spacing = XC + fitted[0], np.maximum(np.abs(fitted[1]), 1.0)
+        x = centre[None, :] + ks[:, None] * spacing[None, :]
+    obs, mass = _observe(veg, x, spacing)
+    w = _weights(x, mass, spacing)
+    line = _line_fit(obs, w, x)
+    w = _tukey(np.abs(obs - line), w)
+    line = _line_fit(obs, w, x)
+    bend = _bend(obs - line, w)[None, :]
+    # a row moves towards its plants, never onto a neighbour (rows do not cross)
+    reach = MAX_SHIFT * spacing[None, :]
+    x = np.minimum(np.maximum(line + bend, x + bend - reach), x + bend + reach)
+    return Lines(ks.astype(np.intp), x, mass, centre, spacing)
