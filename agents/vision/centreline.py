@@ -100,16 +100,14 @@ def _band_rows(n: int) -> F32:
     return np.repeat(np.arange(N_BANDS, dtype=np.float32)[:, None], n, axis=1)
 
 
-def _demodulate(prof: F32, centre: F64, spacing: F64, sigma: float) -> tuple[F64, F64, F64]:
-    """Per band: offset (in spacings) of the row nearest ``centre``, weight, coherence."""
+def _demodulate(prof: F32, centre: F64, spacing: F64, sigma: float) -> tuple[F64, F64]:
+    """Per band: offset (in spacings) of the row nearest ``centre``, and its weight."""
     k = _kernel(sigma, (1.0,))
     q = _rectify(prof, centre, spacing, k.u)
     out = (q @ k.both).astype(np.float64)
     re, im = out[:, 0], out[:, 1]
-    mag = np.hypot(re, im)
-    coherence = _coherence(mag, q, k.window)
     # Summing over x, not u, weighs a band by its spacing: wide, near rows are surer.
-    return np.arctan2(im, re) * (0.5 / np.pi), mag * spacing, coherence
+    return np.arctan2(im, re) * (0.5 / np.pi), np.hypot(re, im) * spacing
 
 
 @cache
@@ -148,7 +146,10 @@ def _coherence(mag: F64, q: F32, window: F32) -> F64:
 
 
 def _matvec(a: F32, x: F32) -> F32:
-    """``a @ x`` without BLAS (a multi-threaded gemv would break the one-thread contract)."""
+    """``a @ x`` (BLAS only while small enough to stay on one thread, ``loess.BLAS_MAX``)."""
+    if a.size <= loess.BLAS_MAX:
+        small: F32 = a @ x
+        return small
     out: F32 = np.einsum("ij,j->i", a, x)
     return out
 
@@ -214,7 +215,7 @@ def _layout(span_px: float, horizon_px: float) -> loess.LoessLayout:
 def to_rows(values: F64) -> F64:
     """(240,) from (60,) band values: linear between band centres, extended linearly over
     the 1.5 rows beyond the first and last centres (one product with a cached matrix)."""
-    out: F64 = np.einsum("ij,j->i", interpolation(), values)
+    out: F64 = interpolation() @ values  # (240, 30): 7,200 elements, one BLAS thread
     return out
 
 
@@ -251,16 +252,14 @@ def follow(prof: F32, spacing: F64) -> Centreline:
     """Track and refine the centre row of ``prof`` (60, 320) float32 (mean-removed
     vegetation bands) from the spacing ``spacing`` (60,) of a comb."""
     lay = _layout(SPAN_PX, HORIZON_PX)
-    offset, weight, _ = _demodulate(prof, np.zeros(N_BANDS), spacing, WIDE_SIGMA)
+    offset, weight = _demodulate(prof, np.zeros(N_BANDS), spacing, WIDE_SIGMA)
     centre = loess.smooth(lay, _track(offset * spacing, spacing, weight), weight, 0)
     spacing, periodicity = _refine_spacing(prof, centre, spacing)
     offset3, weight3, coherence = _demodulate_rows(prof, centre, spacing)
-    robust = (0, ROBUST_CENTRE, 0)
-    rows = [
-        loess.smooth(lay, centre + (j + offset3[:, i]) * spacing, weight3[:, i], robust[i])
-        for i, j in enumerate((-1, 0, 1))
-    ]
+    row = loess.smooth(lay, centre + offset3[:, 1] * spacing, weight3[:, 1], ROBUST_CENTRE)
     # The neighbours' own positions measure the spacing independently of the spectral
     # peak; the two estimates are averaged (CRBD: 0.836 -> 0.842 mean CRDA).
-    spacing = np.maximum(0.5 * spacing + 0.25 * (rows[2] - rows[0]), 2.0)
-    return Centreline(rows[1], spacing, coherence, periodicity)
+    gap = (2.0 + offset3[:, 2] - offset3[:, 0]) * spacing
+    gap = loess.smooth(lay, gap, np.minimum(weight3[:, 0], weight3[:, 2]), 0)
+    spacing = np.maximum(0.5 * spacing + 0.25 * gap, 2.0)
+    return Centreline(row, spacing, coherence, periodicity)

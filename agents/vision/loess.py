@@ -48,9 +48,15 @@ def layout(x: tuple[float, ...], span: float, degree: int = 1) -> LoessLayout:
     return LoessLayout(x=xs, span=span, degree=degree, moments=moments, n=len(xs))
 
 
+BLAS_MAX = 8192  # OpenBLAS runs a gemv on one thread up to about 9k elements
+
+
 def _matvec(a: F64, x: F64) -> F64:
-    """``a @ x`` without BLAS: a multi-threaded BLAS gemv (OpenBLAS threads above ~9k
-    elements) would break the one-thread contract and stall on a busy machine."""
+    """``a @ x``; without BLAS when it is large: a multi-threaded BLAS gemv would break the
+    one-thread contract and stall on a busy machine (small ones: BLAS, 10x less overhead)."""
+    if a.size <= BLAS_MAX:
+        small: F64 = a @ x
+        return small
     out: F64 = np.einsum("ij,j->i", a, x)
     return out
 

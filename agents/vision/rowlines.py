@@ -122,18 +122,19 @@ def _tukey(res: F64, w: F64) -> F64:
 
 _POWERS = np.stack([np.ones_like(T), T, T * T], axis=1)  # (30, 3)
 _PAIRS = np.array([(0, 0), (1, 0), (0, 1), (1, 1)])  # (k power, t power) of c0, d0, c1, d1
+_NORMAL = (_PAIRS[:, :1] + _PAIRS[:, 0], _PAIRS[:, 1:] + _PAIRS[:, 1])  # s[k power, t power]
+_RHS = (_PAIRS[:, 0], _PAIRS[:, 1])
 
 
 def _solve_comb(obs: F64, w: F64, kp: F64) -> F64 | None:
     """The comb's (c0, d0, c1, d1) by weighted least squares; ``kp`` (3, K): k ** 0..2."""
     s = kp @ (w @ _POWERS)  # s[i, j] = sum w k^i t^j
     r = kp[:2] @ ((w * obs) @ _POWERS[:, :2])
-    p, q = _PAIRS[:, 0], _PAIRS[:, 1]
-    normal = s[p[:, None] + p[None, :], q[:, None] + q[None, :]]
-    if not abs(np.linalg.det(normal)) > 1e-9 * max(float(s[0, 0]), 1e-300) ** 4:
+    if not s[0, 0] > 0.0:
         return None
-    out: F64 = np.linalg.solve(normal, r[p, q])
-    return out
+    ok, sol = cv2.solve(s[_NORMAL], r[_RHS][:, None], flags=cv2.DECOMP_LU)  # no linalg wrapper
+    out: F64 = np.asarray(sol, np.float64).ravel()
+    return out if ok and np.isfinite(out).all() else None
 
 
 def _fit_comb(obs: F64, w: F64, ks: F64) -> tuple[F64, F64] | None:
@@ -176,35 +177,43 @@ def _bend(res: F64, w: F64) -> F64:
     survives: a field that curves, not the leaves of one plant."""
     total = w.sum(axis=0)
     mean = (w * res).sum(axis=0) / np.maximum(total, 1e-12)
+    # Not worth a smoothing when the rows' mean residual is all scatter (straight rows).
+    rms = float(np.sqrt((total * mean * mean).sum() / max(float(total.sum()), 1e-12)))
+    if (
+        not rms
+        > BEND_NOISE * float(np.sqrt((w * res * res).sum() / max(float(w.sum()), 1e-12))) / 2
+    ):
+        return np.zeros(N_BANDS)
     smooth = loess.smooth(_layout(), mean, total, 1)
     scatter = float(np.sqrt((total * (mean - smooth) ** 2).sum() / max(float(total.sum()), 1e-12)))
     out: F64 = np.sign(smooth) * np.maximum(np.abs(smooth) - BEND_NOISE * scatter, 0.0)
     return out
 
 
-def _rows(comb: Comb) -> F64:
-    """The offsets of the comb's rows that are inside the image over ``MIN_BANDS`` bands."""
+def _rows(comb: Comb, spacing: F64) -> tuple[F64, F64]:
+    """The offsets (K,) of the comb's rows that are inside the image over ``MIN_BANDS``
+    bands, and their x (K, 30)."""
     kmax = min(MAX_ROWS, int(np.ceil(1.5 * WIDTH / max(comb.spacing, 1.0))))
     ks = np.arange(-kmax, kmax + 1, dtype=np.float64)
     x = comb.rows_x(ks, T)
-    inside = (x >= 0.0) & (x <= WIDTH - 1.0) & ((1.0 + comb.q * T) * comb.spacing > MIN_SPACING)
-    out: F64 = ks[np.count_nonzero(inside, axis=1) >= MIN_BANDS]
-    return out
+    inside = (x >= 0.0) & (x <= WIDTH - 1.0) & (spacing > MIN_SPACING)
+    seen = inside.sum(axis=1) >= MIN_BANDS
+    return ks[seen], x[seen]
 
 
 def fit(veg: F32, comb: Comb) -> Lines:
     """Fit the rows of ``comb`` to ``veg`` (30, 320) float32 >= 0, the vegetation index of
     the work image's 8-row bands."""
-    ks = _rows(comb)
     spacing = np.maximum(comb.spacing * (1.0 + comb.q * T), 1.0)
-    centre = comb.rows_x(np.zeros(1), T)[0]
+    ks, x = _rows(comb, spacing)
     if not len(ks):
-        return Lines(np.zeros(0, np.intp), np.zeros((0, N_BANDS)), np.zeros((0, N_BANDS)),
-                     centre, spacing)  # fmt: skip
-    x = comb.rows_x(ks, T)
+        centre = comb.rows_x(np.zeros(1), T)[0]
+        return Lines(np.zeros(0, np.intp), x, x.copy(), centre, spacing)
     obs, mass = _observe(veg, x, spacing)
     fitted = _fit_comb(obs - XC, _weights(x, mass, spacing), ks)
-    if fitted is not None:
+    if fitted is None:
+        centre = comb.rows_x(np.zeros(1), T)[0]
+    else:
         centre, spacing = XC + fitted[0], np.maximum(np.abs(fitted[1]), 1.0)
         x = centre[None, :] + ks[:, None] * spacing[None, :]
     obs, mass = _observe(veg, x, spacing)

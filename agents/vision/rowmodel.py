@@ -35,7 +35,7 @@ Measured on the development data (``uav croprow score``): CRDLD's 100 developmen
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 
 import cv2
 import numpy as np
@@ -55,8 +55,7 @@ F32 = npt.NDArray[np.float32]
 INTP = npt.NDArray[np.intp]
 U8 = npt.NDArray[np.uint8]
 BAND_CENTRES: F64 = centreline.BAND_CENTRES
-_EXG = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)  # BGR or RGB: R and B weigh alike
-_SUM = np.array([[1.0, 1.0, 1.0]], dtype=np.float32)
+_EXG_SUM = np.array([[-1.0, 1.0], [2.0, 1.0], [-1.0, 1.0]], dtype=np.float32)
 _DARK = np.float32(3.0 * BAND_ROWS * 4.0)  # a black cell's index is 0, not noise / noise
 MAX_ROWS = rowlines.MAX_ROWS  # rows reported on each side of the centre row
 SUPPORTED = 0.4  # support at which a row really shows
@@ -68,31 +67,49 @@ CONTRAST_BANDS = 5  # the contrast is averaged along the row over this many band
 COMB_FLOOR, COMB_FULL = 0.08, 0.2  # the comb's coherent score that counts as none, as all
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class RowModel:
     """The rows found in one frame, in 320x240 work coordinates.
 
-    ``centre_x`` (240,) float64: x of the followed centre row per image row; ``spacing``
-    (240,) float64 >= 1 the spacing there; ``band_coherence`` (60,) float64 in [0, 1]: how
-    cleanly each 4-row band shows the comb around the centre row; ``confidence`` in [0, 1]
-    (see the module's notes); ``comb``: the vanishing-point search's straight comb.
+    ``confidence`` in [0, 1] (see the module's notes); ``comb``: the vanishing-point
+    search's straight comb. ``row_offsets`` (K,) intp: the rows reported, 0 the one nearest
+    the image centre, left negative; ``row_x`` (K, 30) float64: each one's own line at the
+    band centres (``BAND_CENTRES``); ``row_support`` (K, 30) float64 in [0, 1]: per band, how
+    much more vegetation the row's window holds than the gaps beside it (a row the comb
+    draws over bare soil, or beside the last real one, has little).
 
-    ``row_offsets`` (K,) intp: the rows reported, 0 the one nearest the image centre, left
-    negative; ``row_x`` (K, 30) float64: each one's own line at the band centres
-    (``BAND_CENTRES``); ``row_support`` (K, 30) float64 in [0, 1]: per band, how much more
-    vegetation the row's
-    window holds than the gaps beside it (a row the comb draws over bare soil, or beside the
-    last real one, has little).
+    The followed centre row (the CRBD result format) is computed when first asked for:
+    ``centre_x`` (240,) float64, x of the centre row per image row; ``spacing`` (240,)
+    float64 >= 1, the spacing there; ``band_coherence`` (30,) float64 in [0, 1], how cleanly
+    each 8-row band shows the comb around it. Steering needs only the rows, and the centre
+    row costs as much again (``uav bench vision`` times both).
     """
 
-    centre_x: F64
-    spacing: F64
-    band_coherence: F64
     confidence: float
     comb: vanishing.Comb
     row_offsets: INTP
     row_x: F64
     row_support: F64
+    profile: F32  # (30, 320) the mean-removed vegetation bands the centre row is followed in
+
+    @cached_property
+    def centre(self) -> centreline.Centreline:
+        coarse = self.profile.reshape(N_BANDS // 2, 2, WORK_WIDTH).sum(axis=1)
+        spacing = spacing_model.search(coarse, BAND_CENTRES, MIN_SPACING_PX, MAX_SPACING_PX)
+        return centreline.follow(self.profile, spacing)
+
+    @property
+    def centre_x(self) -> F64:
+        out: F64 = centreline.to_rows(self.centre.centre) + WORK_WIDTH / 2.0
+        return out
+
+    @property
+    def spacing(self) -> F64:
+        return np.maximum(centreline.to_rows(self.centre.spacing), 1.0)
+
+    @property
+    def band_coherence(self) -> F64:
+        return self.centre.coherence
 
 
 def _work_image(img: U8) -> U8:
@@ -136,11 +153,10 @@ def vegetation(frame: U8) -> F32:
     (CRDLD development images: mean 0.494 -> 0.505 with the detector before this one)."""
     img = np.ascontiguousarray(_work_image(frame[:, :, :3]))
     sums = img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3).sum(axis=1, dtype=np.uint16)
-    cells = sums.reshape(N_BANDS, WORK_WIDTH, 3)
-    # uint16 in, uint16 out: a negative excess green saturates to 0, which is the clip
-    exg = np.asarray(cv2.transform(cells, _EXG), np.float32)
-    total = np.asarray(cv2.transform(cells, _SUM), np.float32)
-    out: F32 = exg / (total + _DARK)
+    # one small product gives each cell's excess green and its brightness (B, G, R or R, G, B:
+    # the outer channels weigh alike)
+    both = sums.reshape(N_BANDS * WORK_WIDTH, 3).astype(np.float32) @ _EXG_SUM
+    out: F32 = (np.maximum(both[:, 0], 0.0) / (both[:, 1] + _DARK)).reshape(N_BANDS, WORK_WIDTH)
     return out
 
 
@@ -162,19 +178,14 @@ def fit_rows(frame: U8, q_range: tuple[float, float] | None = None) -> RowModel:
     prof = _mean_removed(veg)
     comb = vanishing.search(prof, q_range)
     lines = rowlines.fit(veg, comb)
-    coarse = prof.reshape(N_BANDS // 2, 2, WORK_WIDTH).sum(axis=1)
-    spacing = spacing_model.search(coarse, BAND_CENTRES, MIN_SPACING_PX, MAX_SPACING_PX)
-    centre = centreline.follow(prof, spacing)
     support = _support(veg, lines)
     return RowModel(
-        centre_x=centreline.to_rows(centre.centre) + WORK_WIDTH / 2.0,
-        spacing=np.maximum(centreline.to_rows(centre.spacing), 1.0),
-        band_coherence=centre.coherence,
         confidence=_confidence(support, lines.x, comb.score),
         comb=comb,
         row_offsets=lines.ks,
         row_x=lines.x,
         row_support=support,
+        profile=prof,
     )
 
 
@@ -199,10 +210,11 @@ def _confidence(support: F64, x: F64, comb_score: float) -> float:
     the height where the three best-shown rows show inside the image (0.3 -> 0, 0.7 -> 1),
     times how well a comb of straight rows explains the vegetation at all (the search's
     coherent score: 0.08 -> 0, 0.2 -> 1; noise, a lawn, a NoIR photo stay below 0.13)."""
-    inside = (x >= 0.0) & (x <= WORK_WIDTH - 1.0)
-    shares = np.count_nonzero((support >= SUPPORTED) & inside, axis=1) / N_BANDS
-    top = sorted(shares.tolist())[-CONFIDENCE_ROWS:]
-    best = sum(top) / len(top) if top else 0.0
+    if not len(x):
+        return 0.0
+    shown = (support >= SUPPORTED) & (x >= 0.0) & (x <= WORK_WIDTH - 1.0)
+    top = sorted(shown.sum(axis=1).tolist())[-CONFIDENCE_ROWS:]
+    best = sum(top) / (len(top) * N_BANDS)
     rows = min(1.0, max(0.0, (best - CONFIDENCE_FLOOR) / (1.0 - 2.0 * CONFIDENCE_FLOOR)))
     comb = min(1.0, max(0.0, (comb_score - COMB_FLOOR) / (COMB_FULL - COMB_FLOOR)))
     return rows * comb

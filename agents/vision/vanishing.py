@@ -176,13 +176,17 @@ def _grid(lo: float, hi: float) -> _Grid:
 
 
 def _spectra(prof: F32) -> tuple[C64, float]:
-    """The bands' spectra referred to the image centre (NB, N_BINS) complex64 (the last bin
-    0), and the total vegetation (sum of |profile| over the windowed bands)."""
+    """The bands' spectra referred to the image centre (NB, N_BINS) complex64 (bin 0, the
+    mean, and the last bin 0), and the total vegetation (sum of |profile| over the windowed
+    bands)."""
     bands = prof.reshape(N_BANDS, -1, WIDTH).sum(axis=1) * _window()
     buf = np.zeros((N_BANDS, FFT_SIZE), np.float32)
     buf[:, :WIDTH] = bands
-    spec = np.asarray(cv2.dft(buf, flags=cv2.DFT_ROWS | cv2.DFT_COMPLEX_OUTPUT), np.float32)
-    z = spec[:, :N_BINS].view(np.complex64)[:, :, 0] * _centre_shift()
+    # the packed real transform: Re0, (Re_k, Im_k) for k = 1 .., so bins 1.. are complex pairs
+    packed = np.asarray(cv2.dft(buf, flags=cv2.DFT_ROWS), np.float32)
+    z = np.zeros((N_BANDS, N_BINS), np.complex64)
+    z[:, 1 : N_BINS - 1] = packed[:, 1 : 2 * N_BINS - 3].view(np.complex64)
+    z *= _centre_shift()
     return z, float(np.abs(bands).sum())
 
 
