@@ -213,7 +213,7 @@ def _confidence(support: F64, x: F64, comb_score: float) -> float:
     if not len(x):
         return 0.0
     shown = (support >= SUPPORTED) & (x >= 0.0) & (x <= WORK_WIDTH - 1.0)
-    top = sorted(shown.sum(axis=1).tolist())[-CONFIDENCE_ROWS:]
+    top: list[int] = sorted(shown.sum(axis=1).tolist())[-CONFIDENCE_ROWS:]
     best = sum(top) / (len(top) * N_BANDS)
     rows = min(1.0, max(0.0, (best - CONFIDENCE_FLOOR) / (1.0 - 2.0 * CONFIDENCE_FLOOR)))
     comb = min(1.0, max(0.0, (comb_score - COMB_FLOOR) / (COMB_FULL - COMB_FLOOR)))
