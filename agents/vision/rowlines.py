@@ -55,6 +55,7 @@ MAX_ROWS = 12  # on each side of row 0
 MAX_SHIFT = 0.35  # spacings a row may move from the comb
 BEND_SPAN = 0.22  # LOESS half-width of the common bend, in log(v + 60) (40 px at mid-height)
 BEND_NOISE = 1.0  # soft threshold of the bend, in its own scatter
+BEND_SHARED = 0.7  # the rows' mean residual over their scatter below which there is none
 
 
 @dataclass(frozen=True, slots=True)
@@ -176,16 +177,15 @@ def _bend(res: F64, w: F64) -> F64:
     ``BEND_NOISE`` times it), so that only a bend all rows share and the data carry
     survives: a field that curves, not the leaves of one plant."""
     total = w.sum(axis=0)
+    weight = max(float(total.sum()), 1e-12)
     mean = (w * res).sum(axis=0) / np.maximum(total, 1e-12)
-    # Not worth a smoothing when the rows' mean residual is all scatter (straight rows).
-    rms = float(np.sqrt((total * mean * mean).sum() / max(float(total.sum()), 1e-12)))
-    if (
-        not rms
-        > BEND_NOISE * float(np.sqrt((w * res * res).sum() / max(float(w.sum()), 1e-12))) / 2
-    ):
+    # Not worth a smoothing when the rows' mean residual is mostly their own scatter, as
+    # for straight rows (it falls with the square root of the number of rows).
+    common = float(np.sqrt((total * mean * mean).sum() / weight))
+    if not common > BEND_SHARED * float(np.sqrt((w * res * res).sum() / weight)):
         return np.zeros(N_BANDS)
     smooth = loess.smooth(_layout(), mean, total, 1)
-    scatter = float(np.sqrt((total * (mean - smooth) ** 2).sum() / max(float(total.sum()), 1e-12)))
+    scatter = float(np.sqrt((total * (mean - smooth) ** 2).sum() / weight))
     out: F64 = np.sign(smooth) * np.maximum(np.abs(smooth) - BEND_NOISE * scatter, 0.0)
     return out
 

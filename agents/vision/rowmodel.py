@@ -178,9 +178,9 @@ def fit_rows(frame: U8, q_range: tuple[float, float] | None = None) -> RowModel:
     prof = _mean_removed(veg)
     comb = vanishing.search(prof, q_range)
     lines = rowlines.fit(veg, comb)
-    support = _support(veg, lines)
+    support, along = _support(veg, lines)
     return RowModel(
-        confidence=_confidence(support, lines.x, comb.score),
+        confidence=_confidence(along, lines.x, comb.score),
         comb=comb,
         row_offsets=lines.ks,
         row_x=lines.x,
@@ -189,11 +189,13 @@ def fit_rows(frame: U8, q_range: tuple[float, float] | None = None) -> RowModel:
     )
 
 
-def _support(veg: F32, lines: rowlines.Lines) -> F64:
-    """(K, 60) in [0, 1]: each row's window vegetation over the gaps' beside it (half a
-    spacing away), ``(row - gaps) / (row + gaps + VEG_FLOOR)`` scaled by ``CONTRAST_FULL``."""
+def _support(veg: F32, lines: rowlines.Lines) -> tuple[F64, F64]:
+    """(K, 30) each in [0, 1]: each row's window vegetation over the gaps' beside it (half a
+    spacing away), ``(row - gaps) / (row + gaps + VEG_FLOOR)`` scaled by ``CONTRAST_FULL``,
+    band by band, and averaged along the row over ``CONTRAST_BANDS`` bands (noise in a
+    window is not a row; the confidence reads this one)."""
     if not len(lines.ks):
-        return np.zeros((0, N_BANDS))
+        return np.zeros((0, N_BANDS)), np.zeros((0, N_BANDS))
     half = 0.5 * lines.spacing[None, :]
     edges = np.concatenate([lines.x[:1] - half, 0.5 * (lines.x[1:] + lines.x[:-1]),
                             lines.x[-1:] + half])  # fmt: skip
@@ -201,8 +203,8 @@ def _support(veg: F32, lines: rowlines.Lines) -> F64:
     beside = 0.5 * (gaps[:-1] + gaps[1:])
     contrast = (lines.mass - beside) / (lines.mass + beside + VEG_FLOOR)
     along = np.asarray(cv2.blur(contrast, (CONTRAST_BANDS, 1)), np.float64)
-    out: F64 = np.clip(along / CONTRAST_FULL, 0.0, 1.0)
-    return out
+    scale = 1.0 / CONTRAST_FULL
+    return np.clip(contrast * scale, 0.0, 1.0), np.clip(along * scale, 0.0, 1.0)
 
 
 def _confidence(support: F64, x: F64, comb_score: float) -> float:

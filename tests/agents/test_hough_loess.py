@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from agents.vision import hough, loess, rowmodel
+from agents.vision import hough, loess
 
 
 def _naive_midpoints(mask: np.ndarray) -> np.ndarray:
@@ -61,8 +61,8 @@ def test_hough_on_an_empty_image() -> None:
     assert hough.hough_lines(np.zeros((240, 320), np.uint8), hough.ThesisParams()) == []
 
 
-LAYOUT = loess.layout(tuple(rowmodel.BAND_CENTRES.tolist()), 40.0)
-X = rowmodel.BAND_CENTRES
+X = np.arange(60, dtype=np.float64) * 4.0 + 1.5  # 60 bands of 4 rows
+LAYOUT = loess.layout(tuple(X.tolist()), 40.0)
 
 
 @pytest.mark.parametrize("degree", [1, 2])
