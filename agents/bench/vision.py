@@ -6,13 +6,18 @@ For each of the thesis' nine resolutions, and CRDLD's 512x512, it times, on one 
 - ``gndvi_mean``: ``agents.vision.ndvi.index_stats(frame, "gndvi")`` (exact per-frame mean);
 - ``gndvi_float64_baseline``: a straightforward numpy float64 GNDVI mean, the baseline;
 - ``croprow_thesis``: ``agents.vision.croprow.detect_rows(frame, "thesis")`` at full resolution;
-- ``croprow_default``: ``agents.vision.croprow.detect_rows(frame)`` (it works at 320x240 inside).
+- ``croprow_default``: ``agents.vision.croprow.detect_rows(frame)`` (it works at 320x240 inside):
+  the rows, what the crop-row agent steers on;
+- ``croprow_default_centre``: the same and its followed centre row (``RowModel.centre``,
+  computed when asked for: the CRBD result format, ``adjacent_rows``).
 
 Inputs are real images scaled to each size: CRBD crop-row images and CRDLD development
 images (a forward camera's view) for the crop-row detectors, the NoIR samples for GNDVI
 (from ``../shared/data`` beside the project, or ``--data``); without them, synthetic
 fields, and the output says so. Each figure is the median over repetitions of the mean
-time per frame over a batch that cycles through the images. ``--quick`` runs a few short
+time per frame over a batch that cycles through the images, by the wall clock (``fps``) and
+by the thread's CPU time (``cpu_fps``: what one free core would give; on a loaded machine
+the wall clock also counts the time other processes held the core). ``--quick`` runs a few short
 repetitions so CI finishes in seconds. The numbers are for reading, not for asserting:
 tests check only that the output parses.
 
@@ -43,7 +48,13 @@ RESOLUTIONS: tuple[tuple[int, int], ...] = (
     (160, 120),
     (133, 100),
 )
-ALGORITHMS = ("gndvi_mean", "gndvi_float64_baseline", "croprow_thesis", "croprow_default")
+ALGORITHMS = (
+    "gndvi_mean",
+    "gndvi_float64_baseline",
+    "croprow_thesis",
+    "croprow_default",
+    "croprow_default_centre",
+)
 # agents/bench/vision.py -> the folder beside the repository
 DEFAULT_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 _CRBD_IMAGES = 6
@@ -52,12 +63,14 @@ _NIR_SAMPLES = ("astropi/photo_004.jpg", "infragram/blue-filtered-plant.jpeg")
 
 @dataclass(frozen=True, slots=True)
 class BenchRow:
-    """One measurement: ``fps`` of ``algorithm`` on ``width`` x ``height`` frames."""
+    """One measurement: frames per second of ``algorithm`` on ``width`` x ``height`` frames,
+    by the wall clock and by the thread's CPU time."""
 
     algorithm: str
     width: int
     height: int
     fps: float
+    cpu_fps: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,20 +125,23 @@ def _scaled(images: Sequence[Any], size: tuple[int, int]) -> list[Any]:
     return out
 
 
-def _fps(fn: Callable[[Any], object], frames: Sequence[Any], plan: _Plan) -> float:
+def _fps(fn: Callable[[Any], object], frames: Sequence[Any], plan: _Plan) -> tuple[float, float]:
+    """(wall-clock FPS, CPU-time FPS): medians over the plan's repetitions."""
     fn(frames[0])  # warm-up: caches, lazy tables
-    per_frame: list[float] = []
+    wall: list[float] = []
+    cpu: list[float] = []
     budget = plan.seconds / plan.repeats
     for _ in range(plan.repeats):
         n = 0
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         elapsed = 0.0
         while n < len(frames) or elapsed < budget:
             fn(frames[n % len(frames)])
             n += 1
             elapsed = time.perf_counter() - start
-        per_frame.append(elapsed / n)
-    return 1.0 / statistics.median(per_frame)
+        wall.append(elapsed / n)
+        cpu.append((time.thread_time() - start_cpu) / n)
+    return 1.0 / statistics.median(wall), 1.0 / max(statistics.median(cpu), 1e-9)
 
 
 def _algorithms() -> dict[str, Callable[[Any], object]]:
@@ -136,7 +152,15 @@ def _algorithms() -> dict[str, Callable[[Any], object]]:
         "gndvi_float64_baseline": ndvi.baseline_gndvi_mean,
         "croprow_thesis": lambda f: croprow.detect_rows(f, "thesis"),
         "croprow_default": croprow.detect_rows,
+        "croprow_default_centre": _with_centre,
     }
+
+
+def _with_centre(frame: Any) -> object:
+    from agents.vision import croprow  # noqa: PLC0415
+
+    det = croprow.detect_rows(frame)
+    return det.model.centre if det.model is not None else None
 
 
 def run_benchmark(
@@ -163,7 +187,8 @@ def run_benchmark(
             nir_frames = _scaled(nir_images, size)
             for name in algorithms:
                 frames = nir_frames if name.startswith("gndvi") else crop_frames
-                out.append(BenchRow(name, size[0], size[1], _fps(funcs[name], frames, plan)))
+                wall, cpu = _fps(funcs[name], frames, plan)
+                out.append(BenchRow(name, size[0], size[1], wall, cpu))
         return out, kind
     finally:
         cv2.setNumThreads(threads)
@@ -176,11 +201,12 @@ def json_rows(quick: bool = False, data_dir: Path | None = None) -> list[dict[st
     return [asdict(r) for r in rows]
 
 
-def format_table(rows: Sequence[BenchRow]) -> str:
-    """A text table: one line per resolution, FPS per algorithm, GNDVI / baseline ratio."""
+def format_table(rows: Sequence[BenchRow], cpu: bool = False) -> str:
+    """A text table: one line per resolution, FPS per algorithm (wall clock, or the thread's
+    CPU time with ``cpu``), GNDVI / baseline ratio."""
     sizes = list(dict.fromkeys((r.width, r.height) for r in rows))
     algos = list(dict.fromkeys(r.algorithm for r in rows))
-    fps = {(r.algorithm, r.width, r.height): r.fps for r in rows}
+    fps = {(r.algorithm, r.width, r.height): r.cpu_fps if cpu else r.fps for r in rows}
     head = f"{'resolution':>11} " + " ".join(f"{a:>22}" for a in algos)
     ratio = "gndvi_mean" in algos and "gndvi_float64_baseline" in algos
     lines = [head + (f" {'gndvi/base':>10}" if ratio else "")]
@@ -203,8 +229,10 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"rows": [asdict(r) for r in rows], "inputs": kind, "threads": 1}))
     else:
-        print(f"frames per second, one thread, inputs: {kind}")
+        print(f"frames per second, one thread, inputs: {kind}; wall clock:")
         print(format_table(rows))
+        print("the thread's CPU time (what one free core gives):")
+        print(format_table(rows, cpu=True))
     return 0
 
 

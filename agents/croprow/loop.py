@@ -184,9 +184,14 @@ def see(
 ) -> tuple[croprow.RowDetection, follower.Guidance | None, Guidance | None]:
     """One frame's vision, as the mission takes it (pure; the closed-loop tests use it too):
     the rows, the follower's guidance towards the centre row, and that guidance for the
-    mission. ``camera``: (vertical field of view, tilt from nadir in degrees, height in m)."""
+    mission. ``camera``: (vertical field of view, tilt from nadir in degrees, height in m);
+    the first two also narrow the detector's search to the rows' convergence they imply."""
     fov_deg, tilt_deg, alt_m = camera
-    det = croprow.detect_rows(image, method, min_confidence=follower.DETECT_MIN_CONFIDENCE)
+    # The camera's tilt and field of view say where the rows meet (``croprow.View``).
+    view = croprow.View(fov_deg, tilt_deg)
+    det = croprow.detect_rows(
+        image, method, view=view, min_confidence=follower.DETECT_MIN_CONFIDENCE
+    )
     cam = follower.Camera(image.shape[1], image.shape[0], fov_deg, tilt_deg, alt_m)
     g = follower.follow(det, cam) if det.found else None
     if g is None:

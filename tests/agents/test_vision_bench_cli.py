@@ -27,15 +27,17 @@ def test_quick_json_parses(capsys: pytest.CaptureFixture[str]) -> None:
     assert {r["algorithm"] for r in rows} == set(vision_bench.ALGORITHMS)
     assert len(rows) == len(vision_bench.RESOLUTIONS) * len(vision_bench.ALGORITHMS)
     for r in rows:
-        assert set(r) == {"algorithm", "width", "height", "fps"}
+        assert set(r) == {"algorithm", "width", "height", "fps", "cpu_fps"}
         assert r["fps"] > 0
+        assert r["cpu_fps"] > 0
 
 
 def test_function_and_table_without_data(tmp_path: pytest.TempPathFactory) -> None:
     rows, kind = vision_bench.run_benchmark(quick=True, data_dir=tmp_path, resolutions=[(160, 120)])  # type: ignore[arg-type]
     assert kind == "synthetic"
-    assert len(rows) == 4
+    assert len(rows) == len(vision_bench.ALGORITHMS)
     table = vision_bench.format_table(rows)
+    assert "croprow_default_centre" in vision_bench.format_table(rows, cpu=True)
     assert "160x120" in table
     assert "gndvi/base" in table
     with pytest.raises(ValueError, match="unknown algorithm"):
