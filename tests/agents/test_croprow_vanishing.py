@@ -75,4 +75,5 @@ def test_rows_never_cross_and_stay_on_the_plants() -> None:
 def test_an_empty_frame_gives_an_empty_comb() -> None:
     comb = _comb(np.zeros((240, 320, 3), np.uint8))
     assert comb.score == 0.0
-    assert math.isfinite(comb.q) and math.isfinite(comb.spacing)
+    assert math.isfinite(comb.q)
+    assert math.isfinite(comb.spacing)
