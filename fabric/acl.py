@@ -13,14 +13,18 @@ subscription on ``uav/1/cmd/*`` but not one on ``uav/*/cmd/*``, and an egress al
 
 Roles (DESIGN's key table):
 
-- **vehicle** ``k``: subscribes only to ``uav/k/cmd/*``; publishes only its own acks,
-  telemetry, camera frames and ``uav/k/data/vehicle/*``; answers ``uav/k/state``; holds
+- **vehicle** ``k``: subscribes only to ``uav/k/cmd/*`` and ``uav/k/mavlink/to``;
+  publishes only its own acks, telemetry, camera frames, ``uav/k/data/vehicle/*`` and
+  its MAVLink stream ``uav/k/mavlink/from``; answers ``uav/k/state``; holds
   ``uav/k/alive``; watches who is alive (controller loss).
 - **agent** ``a`` (vision agent): publishes its granted commands (never ``arm`` /
   ``disarm`` unless granted) to its granted vehicles, its products on
   ``uav/<v>/data/a/*`` (and ``uav/<v>/data/<kind>/*``) and its token
-  ``agents/a/alive``; reads telemetry, camera frames, products, its own acks and state.
-- **operator**: commands everything (``uav/*/cmd/*``), reads everything under ``uav/``.
+  ``agents/a/alive``; reads telemetry (the vehicles' MAVLink streams
+  ``uav/*/mavlink/from`` too), camera frames, products, its own acks and state.
+- **operator** (the ground station): commands everything (``uav/*/cmd/*``), and it alone
+  writes MAVLink to the autopilots (``uav/*/mavlink/to``, a command path: ``uav gcs``);
+  reads everything under ``uav/``.
 - **viewer**: reads everything under ``uav/``; sends nothing.
 - **router**: another router (a backbone link): everything.
 
@@ -61,6 +65,7 @@ ALIVE = (keys.vehicle_alive(), keys.agent_alive())  # uav/*/alive, agents/*/aliv
 STATE = keys.state(keys.ALL)  # uav/*/state
 ALL_UNDER_ROOT = f"{keys.ROOT}/**"
 ALL_COMMANDS = keys.cmd(keys.ALL, keys.ALL)  # uav/*/cmd/*
+MAVLINK_TO = keys.mavlink_to(keys.ALL)  # uav/*/mavlink/to: ground stations only
 
 
 @dataclass(frozen=True)
@@ -123,8 +128,9 @@ def _reader(pol: _Policy, subscriptions: Sequence[str]) -> None:
 
 def _vehicle(pol: _Policy, vid: str) -> None:
     keys.validate_id(vid)
-    pol.add(["declare_subscriber"], "ingress", keys.cmd_subscription(vid))
-    pol.add(["put"], "egress", ALL_COMMANDS)  # fleet puts uav/*/cmd/<name> too
+    pol.add(["declare_subscriber"], "ingress", keys.cmd_subscription(vid), keys.mavlink_to(vid))
+    # fleet puts uav/*/cmd/<name> too; ground stations' MAVLink for it
+    pol.add(["put"], "egress", ALL_COMMANDS, keys.mavlink_to(vid))
     pol.add(
         ["put"],
         "ingress",
@@ -132,6 +138,7 @@ def _vehicle(pol: _Policy, vid: str) -> None:
         keys.telemetry(vid),
         keys.camera(vid, keys.ALL),
         keys.data(vid, "vehicle", keys.ALL),
+        keys.mavlink_from(vid),
     )
     pol.add(["declare_queryable"], "ingress", keys.state(vid))
     pol.add(["query"], "egress", STATE)
@@ -158,6 +165,7 @@ def _agent(pol: _Policy, node: Node) -> None:
         pol,
         [
             keys.telemetry(keys.ALL),
+            keys.mavlink_from(keys.ALL),
             keys.camera(keys.ALL, keys.ALL),
             f"{keys.ROOT}/*/data/**",
             keys.ack(keys.ALL, source),
@@ -167,7 +175,7 @@ def _agent(pol: _Policy, node: Node) -> None:
 
 def _operator(pol: _Policy, node: Node) -> None:
     source = keys.validate_id(node.source, "operator name")
-    pol.add(["put"], "ingress", ALL_COMMANDS, keys.data(keys.ALL, source, keys.ALL))
+    pol.add(["put"], "ingress", ALL_COMMANDS, MAVLINK_TO, keys.data(keys.ALL, source, keys.ALL))
     pol.add(["liveliness_token"], "ingress", keys.agent_alive(source))
     _publisher(pol)
     _reader(pol, [ALL_UNDER_ROOT])

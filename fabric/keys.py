@@ -9,6 +9,8 @@
 | ``uav/<id>/camera/<name>``       | camera / simulator     |
 | ``uav/<id>/data/<agent>/<topic>``| agents                 |
 | ``uav/<id>/alive``               | vehicle (liveliness)   |
+| ``uav/<id>/mavlink/from``        | vehicle agent          |
+| ``uav/<id>/mavlink/to``          | ground stations        |
 | ``agents/<agent>/alive``         | agents (liveliness)    |
 
 Vehicle ids and agent names match ``[a-z0-9][a-z0-9-]{0,31}``. Command names, sources
@@ -40,11 +42,15 @@ DEFAULT_FLEET = "default"  # no namespace: the bare keys
 ALL = "*"
 
 TELEMETRY_TOPICS = ("position", "attitude", "velocity", "battery", "gps", "status", "home")
+# the vehicle's MAVLink stream: from the autopilot (to the ground), to the autopilot
+MAVLINK_DIRECTIONS = ("from", "to")
 
 _ID = re.compile(r"[a-z0-9][a-z0-9-]{0,31}")
 _NAME = re.compile(r"[a-z0-9][a-z0-9_-]{0,31}")
 
-KeyKind = Literal["cmd", "ack", "telemetry", "state", "camera", "data", "alive", "agent_alive"]
+KeyKind = Literal[
+    "cmd", "ack", "telemetry", "state", "camera", "data", "alive", "agent_alive", "mavlink"
+]
 
 
 def validate_id(value: str, what: str = "vehicle id") -> str:
@@ -123,6 +129,17 @@ def data(vehicle: str, agent: str, topic: str) -> str:
     return f"{ROOT}/{_vehicle(vehicle)}/data/{agent_seg}/{_seg(topic, 'topic')}"
 
 
+def mavlink_from(vehicle: str) -> str:
+    """``uav/<id>/mavlink/from``: the autopilot's MAVLink frames, batched, to the ground."""
+    return f"{ROOT}/{_vehicle(vehicle)}/mavlink/from"
+
+
+def mavlink_to(vehicle: str) -> str:
+    """``uav/<id>/mavlink/to``: ground stations' MAVLink frames to the autopilot (a command
+    path: the router lets only operators publish here)."""
+    return f"{ROOT}/{_vehicle(vehicle)}/mavlink/to"
+
+
 def vehicle_alive(vehicle: str = ALL) -> str:
     return f"{ROOT}/{_vehicle(vehicle)}/alive"
 
@@ -138,7 +155,8 @@ class Key:
 
     kind: KeyKind
     vehicle: str = ""
-    name: str = ""  # command name, ack source, telemetry topic, camera name, data topic
+    name: str = ""  # command name, ack source, telemetry topic, camera name, data topic,
+    # or a MAVLink direction (from, to)
     agent: str = ""
 
 
@@ -157,6 +175,8 @@ def parse(key: str) -> Key:
         return Key(kind, vehicle, validate_name(rest[0], f"{kind} segment"))  # type: ignore[arg-type]
     if kind == "telemetry" and len(rest) == 1 and rest[0] in TELEMETRY_TOPICS:
         return Key("telemetry", vehicle, rest[0])
+    if kind == "mavlink" and len(rest) == 1 and rest[0] in MAVLINK_DIRECTIONS:
+        return Key("mavlink", vehicle, rest[0])
     if kind == "data" and len(rest) == 2:
         agent = validate_id(rest[0], "agent name")
         return Key("data", vehicle, validate_name(rest[1], "topic"), agent)

@@ -180,8 +180,11 @@ def fleet_of(opened: zenoh.Session) -> str:
     return _FLEETS.get(str(opened.zid()), DEFAULT_FLEET)
 
 
-def add_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
-    """The session flags every ``uav`` command takes."""
+def add_arguments(
+    parser: argparse.ArgumentParser, *, router: bool = False, listen: bool = True
+) -> None:
+    """The session flags every ``uav`` command takes (``listen``: ``--listen`` too; a
+    command whose own ``--listen`` means something else leaves it out)."""
     group = parser.add_argument_group("zenoh session")
     if not router:
         group.add_argument(
@@ -194,13 +197,15 @@ def add_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> N
         metavar="ENDPOINT",
         help=f"router or peer to connect to, e.g. tcp/192.168.1.10:7447 (env {ENV_CONNECT})",
     )
-    group.add_argument(
-        "--listen",
-        action="append",
-        default=None,
-        metavar="ENDPOINT",
-        help=f"endpoint to listen on{' (default ' + DEFAULT_ROUTER_LISTEN + ')' if router else ''}",
-    )
+    default_listen = f" (default {DEFAULT_ROUTER_LISTEN})" if router else ""
+    if listen:
+        group.add_argument(
+            "--listen",
+            action="append",
+            default=None,
+            metavar="ENDPOINT",
+            help=f"endpoint to listen on{default_listen}",
+        )
     if not router:  # a router serves every fleet
         group.add_argument(
             "--fleet",
@@ -300,7 +305,7 @@ def profile_from_args(args: argparse.Namespace, *, router: bool = False) -> Prof
     return Profile(
         mode=mode,
         connect=connect,
-        listen=tuple(args.listen or ()),
+        listen=tuple(getattr(args, "listen", None) or ()),
         multicast=not args.no_multicast,
         config_file=args.zenoh_config,
         lease_ms=args.lease_ms,

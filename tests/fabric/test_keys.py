@@ -29,6 +29,8 @@ NAMES = st.from_regex(r"[a-z0-9][a-z0-9_-]{0,31}", fullmatch=True)
         (keys.data("1", "ndvi", "reading"), "uav/1/data/ndvi/reading"),
         (keys.vehicle_alive("1"), "uav/1/alive"),
         (keys.agent_alive("ndvi"), "agents/ndvi/alive"),
+        (keys.mavlink_from("1"), "uav/1/mavlink/from"),
+        (keys.mavlink_to("*"), "uav/*/mavlink/to"),
     ],
 )
 def test_build(built: str, expected: str) -> None:
@@ -46,6 +48,8 @@ def test_build(built: str, expected: str) -> None:
         ("uav/1/camera/nir", keys.Key("camera", "1", "nir")),
         ("uav/1/data/croprow/rows", keys.Key("data", "1", "rows", "croprow")),
         ("agents/ndvi/alive", keys.Key("agent_alive", agent="ndvi")),
+        ("uav/1/mavlink/from", keys.Key("mavlink", "1", "from")),
+        ("uav/2/mavlink/to", keys.Key("mavlink", "2", "to")),
     ],
 )
 def test_parse(key: str, parsed: keys.Key) -> None:
@@ -62,6 +66,8 @@ def test_parse(key: str, parsed: keys.Key) -> None:
         "uav/-1/state",
         "uav/1/telemetry/nonsense",
         "uav/1/data/ndvi",
+        "uav/1/mavlink/sideways",
+        "uav/1/mavlink",
         "other/1/state",
         "agents/x/y",
         "",

@@ -55,6 +55,14 @@ VIEWER = Node("viewer", "viewer")
         (VEHICLE_1, "liveliness_token", "ingress", "uav/1/alive", True),
         (VEHICLE_1, "liveliness_token", "ingress", "agents/croprow-1/alive", False),
         (VEHICLE_1, "delete", "ingress", "uav/1/telemetry/position", False),
+        # its MAVLink stream: from it out, ground stations' frames to it in
+        (VEHICLE_1, "put", "ingress", "uav/1/mavlink/from", True),
+        (VEHICLE_1, "put", "ingress", "uav/2/mavlink/from", False),
+        (VEHICLE_1, "put", "ingress", "uav/1/mavlink/to", False),
+        (VEHICLE_1, "declare_subscriber", "ingress", "uav/1/mavlink/to", True),
+        (VEHICLE_1, "declare_subscriber", "ingress", "uav/2/mavlink/to", False),
+        (VEHICLE_1, "put", "egress", "uav/1/mavlink/to", True),
+        (VEHICLE_1, "put", "egress", "uav/2/mavlink/to", False),
         # a vision agent: its grant only
         (CROPROW, "put", "ingress", "uav/1/cmd/move_by", True),
         (CROPROW, "put", "ingress", "uav/1/cmd/arm", False),
@@ -72,20 +80,30 @@ VIEWER = Node("viewer", "viewer")
         (CROPROW, "liveliness_token", "ingress", "agents/croprow-1/alive", True),
         (CROPROW, "liveliness_token", "ingress", "agents/operator/alive", False),
         (CROPROW, "query", "ingress", "@/**", False),  # the admin space
+        (CROPROW, "declare_subscriber", "ingress", "uav/*/mavlink/from", True),  # telemetry
+        (CROPROW, "put", "egress", "uav/1/mavlink/from", True),
+        (CROPROW, "put", "ingress", "uav/1/mavlink/to", False),  # a command path
+        (CROPROW, "declare_subscriber", "ingress", "uav/*/mavlink/to", False),
         (FLEET_AGENT, "put", "ingress", "uav/*/cmd/rtl", True),
         (FLEET_AGENT, "put", "ingress", "uav/7/cmd/rtl", True),
+        (FLEET_AGENT, "put", "ingress", "uav/7/mavlink/to", False),
         # the operator commands everything, publishes no telemetry
         (OPERATOR, "put", "ingress", "uav/*/cmd/arm", True),
         (OPERATOR, "put", "ingress", "uav/3/cmd/takeoff", True),
         (OPERATOR, "put", "ingress", "uav/3/telemetry/gps", False),
         (OPERATOR, "declare_subscriber", "ingress", "uav/**", True),
         (OPERATOR, "declare_subscriber", "ingress", "**", False),
+        (OPERATOR, "put", "ingress", "uav/2/mavlink/to", True),  # the ground station
+        (OPERATOR, "put", "ingress", "uav/2/mavlink/from", False),
+        (OPERATOR, "declare_subscriber", "ingress", "uav/*/mavlink/from", True),
         # a viewer reads
         (VIEWER, "declare_subscriber", "ingress", "uav/*/telemetry/*", True),
         (VIEWER, "put", "egress", "uav/1/telemetry/position", True),
         (VIEWER, "put", "ingress", "uav/1/cmd/get_state", False),
         (VIEWER, "liveliness_query", "ingress", "uav/*/alive", True),
         (VIEWER, "liveliness_token", "ingress", "agents/viewer/alive", False),
+        (VIEWER, "declare_subscriber", "ingress", "uav/*/mavlink/from", True),
+        (VIEWER, "put", "ingress", "uav/1/mavlink/to", False),
     ],
 )
 def test_role_rules(node: Node, message: str, flow: acl.Flow, key: str, verdict: bool) -> None:

@@ -28,6 +28,12 @@ def add_parser(sub: Any) -> None:
         help="route MAVLink to a ground station: udpout:HOST:14550 | udp:0.0.0.0:14550 | "
         "tcp:0.0.0.0:5790 (repeatable)",
     )  # fmt: skip
+    parser.add_argument(
+        "--mavlink-fabric", choices=("auto", "off", "read", "control"),
+        help="the autopilot's MAVLink on the fabric for `uav gcs`: read (publish it), control "
+        "(also take ground stations' MAVLink), off; auto (default): control when the vehicle "
+        "takes only signed commands, else read",
+    )  # fmt: skip
     parser.add_argument("--plugin", action="append", default=[], help="module adding commands")
     parser.add_argument(
         "--mavlink-key",
@@ -55,7 +61,9 @@ def _fleet(args: argparse.Namespace, configured: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from vehicles.agent import config as vconfig  # noqa: PLC0415 - keep `uav --help` light
+    import msgspec  # noqa: PLC0415 - keep `uav --help` light
+
+    from vehicles.agent import config as vconfig  # noqa: PLC0415
     from vehicles.agent.link import LinkError  # noqa: PLC0415
     from vehicles.agent.shell import VehicleAgent  # noqa: PLC0415
 
@@ -70,6 +78,9 @@ def run(args: argparse.Namespace) -> int:
         cfg = vconfig.replace(cfg, gcs=[*cfg.gcs, *args.gcs])
     if args.plugin:
         cfg = vconfig.replace(cfg, plugins=[*cfg.plugins, *args.plugin])
+    if args.mavlink_fabric:
+        fabric = msgspec.structs.replace(cfg.mavlink_fabric, mode=args.mavlink_fabric)
+        cfg = vconfig.replace(cfg, mavlink_fabric=fabric)
     if not cfg.id:
         raise ConfigError("the vehicle needs an id: --id ID or `id` in --config")
     profile = dataclasses.replace(session.profile_from_args(args), fleet=_fleet(args, cfg.fleet))

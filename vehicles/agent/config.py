@@ -13,6 +13,8 @@ from msgspec import Meta, Struct
 from fabric import signing
 
 OnStop = Literal["rtl", "land", "hold"]  # what a stopping agent has an airborne copter do
+# the MAVLink stream on the fabric: auto = control when only signed commands are taken
+MavlinkFabricMode = Literal["auto", "off", "read", "control"]
 
 
 class ConfigFileError(Exception):
@@ -95,6 +97,17 @@ class Authority(Struct, forbid_unknown_fields=True, frozen=True):
     sources: dict[str, SourcePolicy] = {}
 
 
+class MavlinkFabric(Struct, forbid_unknown_fields=True, frozen=True):
+    """The autopilot's MAVLink stream on the fabric, for ground stations behind ``uav gcs``:
+    ``read`` publishes it on uav/<id>/mavlink/from; ``control`` also writes what arrives
+    on uav/<id>/mavlink/to to the autopilot; ``auto`` is ``control`` when the vehicle takes
+    only signed commands (the secure setup: /to then needs a trusted ground station's
+    signature, and the router lets only operators publish there), else ``read``."""
+
+    mode: MavlinkFabricMode = "auto"
+    stream_hz: Annotated[float, Meta(gt=0, le=400)] = 10.0  # each telemetry message, at most
+
+
 class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     id: str = ""
     fleet: str = ""  # its fleet (zenoh namespace fleet/<fleet>); "": --fleet, else "default"
@@ -114,6 +127,7 @@ class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     spray_pwm: tuple[int, int] = (1000, 2000)
     plugins: list[str] = []
     gcs: list[str] = []  # ground-station endpoints of the agent's MAVLink router (--gcs)
+    mavlink_fabric: MavlinkFabric = MavlinkFabric()  # the MAVLink stream on the fabric
     log_path: str = ""  # flight log (JSON lines); "" = $XDG_STATE_HOME/uav-fabric/flight-<id>.log
     on_stop: OnStop = "rtl"  # the agent stopping while airborne: commanded first (stopping.py)
     stop_wait_s: Annotated[float, Meta(ge=0, le=60)] = 3.0  # for the autopilot to show its mode

@@ -56,7 +56,7 @@ from fabric.endpoint import VehicleEndpoint, delivery
 from fabric.messages import AgentIdentity, AgentStatus, LogRecord, VehicleState
 from fabric.session import fleet_of
 from vehicles import mavlink as mav
-from vehicles.agent import mavsigning, registry
+from vehicles.agent import fabricport, mavsigning, registry
 from vehicles.agent.commands import library, queries
 from vehicles.agent.config import VehicleConfig
 from vehicles.agent.core import AckPublish, Effect, Executed, MavOut, TelemetryOut, VehicleCore
@@ -112,6 +112,7 @@ class VehicleAgent:
         self._retry_at = 0.0
         self._backoff = 0
         self.gcs = GcsPorts(config.gcs) if config.gcs else None  # the MAVLink router
+        self.gcs = fabricport.attach(session, config, fleet, self.gcs)  # and uav gcs
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
         self.flight_log = FlightLog(self.log_path, config.log_max_bytes, config.log_keep)
         self.identity = AgentIdentity(host=socket.gethostname(), pid=os.getpid(),

@@ -1,0 +1,1 @@
+"""`uav gcs`: the fleet's MAVLink, carried by the fabric, on one ground-station port."""
