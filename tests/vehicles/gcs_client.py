@@ -80,6 +80,28 @@ class Gcs:
         self.command_acked(sysid, MavCmd.NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
         self.until(lambda _m: self.alt.get(sysid, 0) > alt_m - 0.5, 60, f"{alt_m} m up")
 
+    def load_params(self, sysid: int, timeout_s: float = 30.0) -> dict[str, float]:
+        """Every parameter, as QGroundControl loads them at connect: PARAM_REQUEST_LIST,
+        then each index missing asked again with PARAM_REQUEST_READ."""
+        values: dict[str, float] = {}
+        indices: set[int] = set()
+        count = -1
+        end = time.monotonic() + timeout_s
+        self.conn.mav.param_request_list_send(sysid, 1)
+        while count < 0 or len(indices) < count:
+            if time.monotonic() > end:
+                raise AssertionError(f"parameters of {sysid}: {len(indices)} of {count}")
+            msg = self.recv()
+            if msg is None:
+                for index in set(range(max(count, 0))) - indices:
+                    self.conn.mav.param_request_read_send(sysid, 1, b"", index)
+                continue
+            if msg.get_type() == "PARAM_VALUE" and msg.get_srcSystem() == sysid:
+                count = msg.param_count
+                indices.add(msg.param_index)
+                values[msg.param_id] = msg.param_value
+        return values
+
     def land(self, sysid: int) -> None:
         self.mode(sysid, CopterMode.LAND)
         self.until(lambda _m: self.armed.get(sysid) is False, 90, "the landing (disarmed)")
