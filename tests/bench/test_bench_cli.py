@@ -88,3 +88,16 @@ def test_soak_json() -> None:
     assert summary["rss_start_mib"] > 0
     assert summary["rss_end_mib"] > 0
     assert len(data["samples"]) >= 3
+
+
+def test_gcs_json() -> None:
+    out = run_bench("gcs", "--messages", "6", "--rounds", "1", "--json")
+    data = json.loads(out)
+    assert set(data["phases"]) == {"without", "with"}
+    for phase in data["phases"].values():
+        assert (phase["commands"], phase["lost"]) == (6, 0)
+        assert is_triple(phase["executed_ms"])
+        assert is_triple(phase["acked_ms"])
+    stream = data["stream"]
+    assert stream["gcs_msgs"] > 0  # the ground station got the vehicle's MAVLink
+    assert stream["puts"] > 0

@@ -106,6 +106,7 @@ class MavlinkFabric(Struct, forbid_unknown_fields=True, frozen=True):
 
     mode: MavlinkFabricMode = "auto"
     stream_hz: Annotated[float, Meta(gt=0, le=400)] = 10.0  # each telemetry message, at most
+    batch_bytes: Annotated[int, Meta(ge=0, le=65_536)] = 8192  # a put's frames; 0: one each
 
 
 class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):

@@ -114,7 +114,7 @@ class FabricPort:
         self.admission = Admission(config.authority, config.controller_loss.gcs_sources,
                                    fleet, time.time(), self.mode == "control")  # fmt: skip
         self.throttle = Throttle(config.mavlink_fabric.stream_hz)
-        self.batcher = Batcher()
+        self.batcher = Batcher(config.mavlink_fabric.batch_bytes)
         self.dropped = 0  # /to payloads beyond MAX_INBOX
         self._lossless = False  # the batch waiting holds a lossless message
         self._logged = 0

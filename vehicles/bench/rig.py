@@ -43,6 +43,7 @@ class RigSpec:
     thesis: bool = False  # start a thesis-tcp baseline server per vehicle
     trace: bool = True  # vehicle agents with --trace-executed (off: nothing but the agent)
     signed: int = 0  # trust this many signing probes (agent1-signed...), beside unsigned ones
+    vehicle_args: tuple[str, ...] = ()  # more flags for every `uav vehicle`
 
 
 class Traces:
@@ -138,6 +139,7 @@ class Rig:
                 "--no-multicast", *session_args]  # fmt: skip
         if self.spec.trace:
             argv.append("--trace-executed")
+        argv += self.spec.vehicle_args
         if self.spec.signed:
             argv += ["--config", self._authority_config()]
         if self.spec.mode == "peer":
