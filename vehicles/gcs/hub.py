@@ -85,7 +85,7 @@ class Hub:
             self._warned.add(pair)
             out.append(f"vehicles {pair[0]} and {pair[1]} both speak as MAVLink system "
                        f"{system}: a ground station shows them as one (give each its own "
-                       "SYSID_THISMAV)")  # fmt: skip
+                       "MAV_SYSID, SYSID_THISMAV before ArduPilot 4.7)")  # fmt: skip
         return out
 
     def to_vehicles(self, msgs: list[Any]) -> list[tuple[str, bytes]]:
