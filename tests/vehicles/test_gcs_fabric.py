@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
-from support import UAV, Proc, free_port
+from support import UAV, Proc, free_port, run_uav
 
 from fabric.client import Client
 from fabric.session import open_session
@@ -101,3 +101,17 @@ def test_three_vehicles_through_one_uav_gcs_port_each_with_its_own_system_id(
         assert set(seen) == {1, 2, 3}
     finally:
         gcs.close()
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--listen", "bogus"], "bad ground-station endpoint 'bogus'"),
+        (["--vehicles", "A"], "invalid vehicle id 'A'"),
+    ],
+)
+def test_uav_gcs_refuses_bad_flags_in_one_line(args: list[str], says: str) -> None:
+    done = run_uav("gcs", *args, "--no-multicast", timeout_s=30)
+    assert done.returncode == 2
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith(f"uav: error: {says}")
