@@ -155,6 +155,7 @@ class Client:
         # one declared publisher per command key: cheaper per put than a key string, and
         # the key is validated once, not on every send
         self._publishers: dict[tuple[str, str], zenoh.Publisher] = {}
+        self._signed_keys: dict[tuple[str, str], str] = {}
         self._ack_vehicles: dict[str, str] = {}  # ack key -> vehicle
         self._subs: list[Any] = [
             session.declare_subscriber(keys.ack(keys.ALL, self.source), self._on_ack)
@@ -197,7 +198,7 @@ class Client:
         if self.signer is None:
             publisher.put(payload)
         else:
-            key = str(publisher.key_expr)
+            key = self._signed_keys[(vehicle, name)]
             publisher.put(signing.frame(self.signer.sign(key, payload, time.time()), payload))
         return handle
 
@@ -208,8 +209,10 @@ class Client:
             if len(self._publishers) >= MAX_CACHED_KEYS:
                 oldest = next(iter(self._publishers))
                 self._publishers.pop(oldest).undeclare()
+                self._signed_keys.pop(oldest, None)
             publisher = self.session.declare_publisher(key, congestion_control=BLOCK)
             self._publishers[(vehicle, name)] = publisher
+            self._signed_keys[(vehicle, name)] = key  # what a signature names, kept as str
         return publisher
 
     def send_fleet(

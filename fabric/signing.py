@@ -4,7 +4,7 @@ Theory of operation. Each trusted source holds a 32-byte secret that it shares w
 vehicles that trust it (MAVLink 2 signing shares one secret per link the same way). A
 signature is::
 
-    b"U1" | timestamp (8 bytes, big-endian, microseconds since the Unix epoch)
+    b"U2" | timestamp (8 bytes, big-endian, microseconds since the Unix epoch)
           | len(signer) (1 byte) | signer (ASCII) | tag (16 bytes)
 
 A signed command carries it in front of its payload, after the byte ``0xC1`` (which
@@ -14,7 +14,7 @@ costs nothing; a zenoh attachment costs 10–20 µs more per put with zenoh-pyth
 is as much as everything else signing does. A signature in a put's attachment is
 accepted too (the payload is then the command itself), and acks carry theirs there.
 
-The tag is HMAC-SHA256, truncated to 128 bits, over a domain label (command or ack), the
+The tag is a keyed BLAKE2s-128 MAC (RFC 7693) over a domain label (command or ack), the
 fleet's name, the key expression the put was published on, the timestamp, the signer
 and the payload: a signature can't be moved to another vehicle's key, another command
 name, another fleet, or from a command to an ack. A command's signer is its source; an
@@ -29,7 +29,6 @@ restarts forgets the last timestamps; it then refuses anything stamped before it
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import hmac
 import os
@@ -37,13 +36,12 @@ import secrets
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from fabric.errors import FabricError
 
 KEY_BYTES = 32
 TAG_BYTES = 16
-MAGIC = b"U1"
+MAGIC = b"U2"  # U1 was HMAC-SHA256: refused as malformed
 COMMAND = b"uav-fabric/command/1\0"
 ACK = b"uav-fabric/ack/1\0"
 DEFAULT_WINDOW_S = 10.0
@@ -99,41 +97,31 @@ def write_key(path: str | Path, key: bytes) -> None:
     os.chmod(path, 0o600)
 
 
-@functools.lru_cache(maxsize=256)
-def _pads(key: bytes) -> tuple[Any, Any]:
-    """SHA-256 states after HMAC's inner and outer key blocks: each tag then costs two
-    state copies instead of a fresh HMAC (a third of the time with OpenSSL 3)."""
-    block = key.ljust(64, b"\0")
-    return (hashlib.sha256(bytes(b ^ 0x36 for b in block)),
-            hashlib.sha256(bytes(b ^ 0x5C for b in block)))  # fmt: skip
-
-
-_PREFIXES: dict[tuple[bytes, bytes, str, str], Any] = {}
+_PREFIXES: dict[tuple[bytes, str, str], bytes] = {}
 MAX_PREFIXES = 1024
 
 
-def _prefixed(key: bytes, domain: bytes, fleet: str, key_expr: str) -> Any:
-    """The inner state after the fields every command on one key shares (cached)."""
-    found = _PREFIXES.get((key, domain, fleet, key_expr))
+def _prefix(domain: bytes, fleet: str, key_expr: str) -> bytes:
+    """The fields every command on one key shares, encoded once (cached)."""
+    k = (domain, fleet, key_expr)
+    found = _PREFIXES.get(k)
     if found is None:
         if len(_PREFIXES) >= MAX_PREFIXES:
             _PREFIXES.clear()
-        found = _pads(key)[0].copy()
-        found.update(b"".join((domain, fleet.encode(), b"\0", key_expr.encode(), b"\0")))
-        _PREFIXES[(key, domain, fleet, key_expr)] = found
+        found = b"".join((domain, fleet.encode(), b"\0", key_expr.encode(), b"\0"))
+        _PREFIXES[k] = found
     return found
 
 
 def tag(key: bytes, domain: bytes, fleet: str, key_expr: str, signer: str, ts_us: int,
         payload: bytes) -> bytes:  # fmt: skip
-    """HMAC-SHA256 (RFC 2104) over the signed fields, truncated to ``TAG_BYTES``."""
-    h = _prefixed(key, domain, fleet, key_expr).copy()
-    h.update(ts_us.to_bytes(8, "big") + signer.encode() + b"\0")
-    h.update(payload)
-    o = _pads(key)[1].copy()
-    o.update(h.digest())
-    mac: bytes = o.digest()
-    return mac[:TAG_BYTES]
+    """Keyed BLAKE2s (RFC 7693, a MAC by design) over the signed fields, ``TAG_BYTES`` long.
+
+    One call into hashlib's own BLAKE2s: about 2.5 µs on a cold cache, a fifth of an
+    HMAC-SHA256 through OpenSSL 3 (two state copies, four calls) on the same machine."""
+    fields = b"".join((_prefix(domain, fleet, key_expr), ts_us.to_bytes(8, "big"),
+                       signer.encode(), b"\0", payload))  # fmt: skip
+    return hashlib.blake2s(fields, key=key, digest_size=TAG_BYTES).digest()
 
 
 def attachment(signer: str, ts_us: int, mac: bytes) -> bytes:
@@ -162,7 +150,11 @@ def frame(signature: bytes, payload: bytes) -> bytes:
 
 def unframe(data: bytes) -> tuple[bytes, bytes]:
     """(signature, payload) of :func:`frame`'s bytes; :class:`SignatureError` if broken."""
-    if len(data) < 1 + _HEAD + TAG_BYTES or data[1:3] != MAGIC:
+    if data[1:3] != MAGIC:
+        found, ours = bytes(data[1:3]).decode("ascii", "backslashreplace"), MAGIC.decode()
+        raise SignatureError(f"signature format {found!r} not understood (this fabric signs "
+                             f"{ours}): sender and vehicle differ in version")  # fmt: skip
+    if len(data) < 1 + _HEAD + TAG_BYTES:
         raise SignatureError("a signed command too short for its signature")
     end = 1 + _HEAD + data[_HEAD] + TAG_BYTES
     return data[1:end], data[end:]

@@ -158,13 +158,12 @@ def test_key_files(tmp_path: object) -> None:
 
 
 @given(st.binary(min_size=32, max_size=32), st.binary(max_size=300))
-def test_the_tag_is_standard_hmac_sha256(key: bytes, payload: bytes) -> None:
+def test_the_tag_is_standard_keyed_blake2s(key: bytes, payload: bytes) -> None:
     import hashlib
-    import hmac
 
     fields = b"".join((signing.COMMAND, b"default\0", KEY_EXPR.encode(), b"\0",
                        (7).to_bytes(8, "big"), b"op\0"))  # fmt: skip
-    expected = hmac.digest(key, fields + payload, hashlib.sha256)[: signing.TAG_BYTES]
+    expected = hashlib.blake2s(fields + payload, key=key, digest_size=signing.TAG_BYTES).digest()
     assert signing.tag(key, signing.COMMAND, "default", KEY_EXPR, "op", 7, payload) == expected
 
 
@@ -181,3 +180,9 @@ def test_a_broken_frame_raises_only_its_own_error(tail: bytes) -> None:
     with contextlib.suppress(signing.SignatureError):
         sig, _payload = signing.unframe(signing.FRAMED + tail)
         signing.parse(sig)
+
+
+def test_a_command_framed_in_another_signature_format_is_named_as_such() -> None:
+    data = b"\xc1U1" + bytes(60)
+    with pytest.raises(signing.SignatureError, match="format 'U1' not understood"):
+        signing.unframe(data)

@@ -162,7 +162,7 @@ class VehicleCore:
         command's is ``uav/*/cmd/<name>``), signed in front of its payload (or in its
         put's ``attachment``)."""
         self._now = now
-        if payload[:3] == signing.FRAMED + signing.MAGIC:  # else undecodable, as any
+        if payload[:1] == signing.FRAMED:  # never a msgpack or JSON command's first byte
             try:
                 attachment, payload = signing.unframe(payload)
             except signing.SignatureError as exc:
