@@ -184,6 +184,14 @@ class Pair:
     def of(self, source: str) -> list[Ack]:
         return [a for a in self.acks if a.source == source]
 
+    def issued(self, source: str) -> list[Ack]:
+        """The commands of ``source`` that were answered, in order: each one's first ack
+        (``queued`` only if it waited: see ``vehicles.agent.acks``)."""
+        first: dict[str, Ack] = {}
+        for a in self.of(source):
+            first.setdefault(a.id, a)
+        return list(first.values())
+
     def status(self) -> messages.Status:
         """The newest ``status`` telemetry sample."""
         sample = next(t.sample for t in reversed(self.telemetry) if t.topic == "status")
@@ -218,20 +226,37 @@ class Pair:
 
 def check_lives(pair: Pair, final: bool) -> None:
     """Every command's acks so far are one life: refused (rejected, expired) on arrival
-    until accepted, then queued, maybe executing, and at most one terminal ack after which
-    nothing comes but refusals of other commands sent under the same id; ``final``: every
-    accepted command has ended."""
+    until accepted, then queued, maybe executing, and one terminal ack, each shown only if
+    it lasted beyond the turn it began in (an accepted command that ends in the turn it
+    arrives shows its terminal ack alone); after the terminal nothing comes but refusals
+    of other commands sent under the same id. ``final``: every accepted command has ended."""
     history: dict[tuple[str, str], list[str]] = {}
     for ack in pair.acks:
         history.setdefault((ack.source, ack.id), []).append(ack.status)
     for key, seen in history.items():
-        refused = seen.index("queued") if "queued" in seen else len(seen)
-        assert set(seen[:refused]) <= {"rejected", "expired"}, (key, seen)
-        life = seen[refused:]
-        if not life:
-            continue
-        end = next((i for i, s in enumerate(life) if s in messages.TERMINAL), len(life))
-        assert set(life[end + 1 :]) <= {"rejected"}, (key, seen)  # the id reused: refused
-        assert life[:end] in (["queued"], ["queued", "executing"]), (key, seen)
+        lives = _lives(seen)
+        assert all(life[-1] in messages.TERMINAL for life in lives[:-1]), (key, seen)
+        accepted = [i for i, life in enumerate(lives) if life not in (["rejected"], ["expired"])]
+        assert len(accepted) <= 1, (key, seen)  # one life per id: never run twice
+        if accepted:
+            assert all(life == ["rejected"] for life in lives[accepted[0] + 1 :]), (key, seen)
         if final:
-            assert end < len(life), (key, seen)
+            assert lives[-1][-1] in messages.TERMINAL, (key, seen)
+
+
+def _lives(seen: list[str]) -> list[list[str]]:
+    """``seen`` cut into lives: each ``queued``? ``executing``? then a terminal status."""
+    lives: list[list[str]] = []
+    i = 0
+    while i < len(seen):
+        life = []
+        for state in ("queued", "executing"):
+            if i < len(seen) and seen[i] == state:
+                life.append(seen[i])
+                i += 1
+        if i < len(seen):
+            assert seen[i] in messages.TERMINAL, seen
+            life.append(seen[i])
+            i += 1
+        lives.append(life)
+    return lives

@@ -287,7 +287,7 @@ def test_fuzz_through_zenoh_valid_commands_run_in_order_once(router: str, tmp_pa
                     done_order.append(ack.id)
             assert done_order == valid  # in order, each once
             for i in range(40):
-                assert seen[f"v{i}"] == ["queued", "executing", "done"]
+                assert seen[f"v{i}"] == ["done"]  # each ends in the turn it arrives
             client = Client(zs, "checker")
             state = client.state("1")  # alive and answering
             assert state.status.rejected.get("unknown", 0) >= 1

@@ -51,7 +51,8 @@ def test_the_thesis_client_sequence_as_json_flies_to_10_m_and_is_answered_in_jso
     assert pair.alt == pytest.approx(10.0, abs=0.5)
     assert pair.sim.ctl.speeds.xy_m_s == 5.0
     assert pair.sim.ctl.mode == GUIDED
-    assert [a.status for a in pair.of("anonymous")] == ["queued", "executing", "done"] * 3
+    # each starts as it arrives (no separate queued) and ends on the autopilot's answer
+    assert [a.status for a in pair.of("anonymous")] == ["executing", "done"] * 3
     for pub in pair.published:
         assert pub.encoding == "json"
         wire = json.loads(messages.encode(pub.ack, pub.encoding))

@@ -113,7 +113,7 @@ def test_a_climbing_velocity_stream_is_stopped_at_the_ceiling_then_rtl() -> None
     assert refused  # the rest of the stream: the vehicle holds motion control
     assert all("held by vehicle" in a.detail for a in refused)
     pair.run_until(lambda: pair.sim.ctl.mode == CopterMode.RTL, 10.0)
-    rtl = next(a for a in pair.of("vehicle") if a.command == "rtl" and a.status == "queued")
+    rtl = next(a for a in pair.of("vehicle") if a.command == "rtl")
     assert pair.wait_terminal(rtl.id, 120.0).status == "done"
     assert not pair.sim.armed
     assert math.hypot(*pair.sim.airframe.true_ned[:2]) < 1.0

@@ -201,7 +201,7 @@ def test_no_network_command_can_use_the_vehicles_own_ids_or_source() -> None:
     assert pair.wait_terminal(hold.id, 15.0).status == "done"
     pair.run_until(lambda: pair.sim.ctl.mode == CopterMode.RTL, 5.0)
     assert pair.sim.ctl.mode == CopterMode.RTL
-    rtl = next(a for a in pair.of("vehicle") if a.command == "rtl" and a.status == "queued")
+    rtl = next(a for a in pair.of("vehicle") if a.command == "rtl")
     assert pair.wait_terminal(rtl.id, 120.0).status == "done"
     assert not pair.sim.armed
 
@@ -215,9 +215,9 @@ def test_whatever_ids_claim_the_vehicles_source_its_own_hold_still_runs(ids: lis
     pair.airborne(3.0, source="croprow")
     for cid in ids:
         pair.send("hold", source="vehicle", id=cid or None)
-    assert not any(a.status in ("queued", "executing") for a in pair.of("vehicle"))
+    assert all(a.status == "rejected" for a in pair.of("vehicle"))  # none was accepted
     pair._effects(pair.core.handle_agent("croprow", False, pair.t))
-    hold = next(a for a in pair.of("vehicle") if a.status == "queued")
+    hold = next(a for a in pair.of("vehicle") if a.command == "hold" and a.status != "rejected")
     assert pair.wait_terminal(hold.id, 15.0).status == "done"
 
 
@@ -254,7 +254,7 @@ def test_commands_without_an_id_get_one_and_are_answered() -> None:
     ids = {a.id for a in pair.of("agent")}
     assert len(ids) == 2
     assert all(i.startswith("auto-") for i in ids)
-    assert [a.status for a in pair.of("agent")] == ["queued", "executing", "done"] * 2
+    assert [a.status for a in pair.of("agent")] == ["done"] * 2  # each ends as it arrives
 
 
 def test_an_explicit_id_that_looks_automatic_does_not_swallow_an_anonymous_one() -> None:
@@ -262,7 +262,7 @@ def test_an_explicit_id_that_looks_automatic_does_not_swallow_an_anonymous_one()
     pair.raw("get_state", encode(source="agent"))  # gets an automatic id
     auto = pair.of("agent")[0].id
     pair.raw("get_state", encode(source="agent", id=auto))
-    assert [a.status for a in pair.of("agent")] == ["queued", "executing", "done"] * 2
+    assert [a.status for a in pair.of("agent")] == ["done"] * 2  # each ends as it arrives
 
 
 # --- access lists ------------------------------------------------------------------------
@@ -322,10 +322,10 @@ def test_another_command_under_a_used_id_is_rejected_a_resend_ignored() -> None:
     pair.send("gimbal", {"pitch_deg": "down"}, id="g1")  # another (malformed) command
     pair.send("get_position", id="g1")  # another command
     acks = [a for a in pair.acks if a.id == "g1"]
-    assert [a.status for a in acks] == ["queued", "executing", "done", "rejected", "rejected"]
-    assert "malformed" not in acks[3].detail
-    assert "$.args.pitch_deg" in acks[3].detail
-    assert acks[4].detail == (
+    assert [a.status for a in acks] == ["executing", "done", "rejected", "rejected"]
+    assert "malformed" not in acks[2].detail
+    assert "$.args.pitch_deg" in acks[2].detail
+    assert acks[3].detail == (
         "id 'g1' of agent was already used for another command (gimbal): ids are unique per source"
     )
     assert pair.core.status().rejected == {"duplicate": 1, "arguments": 1, "reused": 1}
@@ -336,18 +336,18 @@ def test_another_command_under_the_id_of_a_running_one_is_counted_not_answered()
     arming = pair.send("arm", id="a1")  # takes seconds: the EKF
     pair.run(0.5)
     pair.send("get_position", id="a1")
-    assert pair.statuses("a1") == ["queued", "executing"]  # nothing inside its life
+    assert pair.statuses("a1") == ["executing"]  # nothing inside its life
     assert pair.core.status().rejected == {"reused": 1}
     pair.wait_terminal(arming, 30.0)
     pair.send("get_position", id="a1")  # now it has ended: answered
-    assert pair.statuses("a1") == ["queued", "executing", "done", "rejected"]
+    assert pair.statuses("a1") == ["executing", "done", "rejected"]
 
 
 def test_a_resent_command_runs_once_and_is_counted_as_duplicate() -> None:
     pair = ready()
     for _ in range(3):
         pair.send("spray", {"on": True}, id="s1")
-    assert pair.statuses("s1") == ["queued", "executing", "done"]
+    assert pair.statuses("s1") == ["executing", "done"]
     sprays = [m for m in pair.to_autopilot if m.get_type() == "COMMAND_LONG" and m.command == 216]
     assert len(sprays) == 1
     assert pair.core.status().rejected == {"duplicate": 2}
@@ -429,9 +429,10 @@ def test_valid_commands_interleaved_with_garbage_all_run_in_order_exactly_once(
             pair.raw(key, payload)
     pair.run(1.0)
     for n, _ in valid:
-        assert pair.statuses(f"g{n}") == ["queued", "executing", "done"], n
-    starts = [a.id for a in pair.of("good") if a.status == "executing"]
-    assert starts == [f"g{n}" for n, _ in valid]
+        assert pair.statuses(f"g{n}")[-1] == "done", n
+    check_lives(pair, final=False)  # noise may have started an arm that still runs
+    ends = [a.id for a in pair.of("good") if a.terminal]
+    assert ends == [f"g{n}" for n, _ in valid]
     logged = [e.value.record["n"] for e in pair.emits if e.kind == "log" and
               e.value.source == "good"]  # fmt: skip
     assert logged == list(range(6))

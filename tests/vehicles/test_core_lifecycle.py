@@ -74,13 +74,13 @@ def test_an_agent_gone_during_its_own_rtl_hands_it_over_with_no_hold() -> None:
     pair.run_until(lambda: pair.sim.ctl.mode == Mode.RTL, 5)
     pair._effects(pair.core.handle_agent("circle-1", False, pair.t))
     assert pair.terminal(rtl).status == "failed"  # type: ignore[union-attr]
-    ours = [a.command for a in pair.of("vehicle") if a.status == "queued"]
+    ours = [a.command for a in pair.issued("vehicle")]
     assert ours == ["rtl"]  # no hold first
     pair.run(0.05)
     assert pair.status().controller == "vehicle"
     pair.run_until(lambda: not pair.sim.armed, 120)
     assert not pair.sim.armed
-    assert [a.command for a in pair.of("vehicle") if a.status == "queued"] == ["rtl"]
+    assert [a.command for a in pair.issued("vehicle")] == ["rtl"]
     assert math.hypot(*pair.sim.airframe.true_ned[:2]) < 1.0
 
 
@@ -94,7 +94,7 @@ def test_an_agent_gone_with_its_rtl_queued_behind_a_turn_gets_hold_then_rtl() ->
     assert pair.terminal(turn).status == "failed"  # type: ignore[union-attr]
     assert pair.terminal(rtl).status == "failed"  # type: ignore[union-attr]
     pair.run_until(lambda: pair.sim.ctl.mode == Mode.RTL, 5)
-    assert [a.command for a in pair.of("vehicle") if a.status == "queued"] == ["hold", "rtl"]
+    assert [a.command for a in pair.issued("vehicle")] == ["hold", "rtl"]
     pair.run_until(lambda: not pair.sim.armed, 120)
     assert not pair.sim.armed
 

@@ -149,7 +149,7 @@ def test_a_gcs_source_that_vanishes_gets_a_hold_but_no_rtl() -> None:
     pair.run(1.0)
     pair._effects(pair.core.handle_agent("operator", False, pair.t))
     pair.run(10.0)
-    assert [a.command for a in pair.of("vehicle") if a.status == "queued"] == ["hold"]
+    assert [a.command for a in pair.issued("vehicle")] == ["hold"]
     assert pair.sim.ctl.mode == CopterMode.GUIDED
     assert pair.sim.armed
 
@@ -473,10 +473,10 @@ def test_a_preemption_from_the_queue_does_not_end_the_next_command_of_the_loser(
     pair.run(3.5)  # a's lease (taken when move_a was queued) lapses while slow_a runs
     move_b = pair.send("move_by", {"forward_m": 30.0}, source="b")
     slow_b = pair.send("slow", {"seconds": 2.0}, source="b")
-    assert pair.statuses(move_b) == ["queued", "executing"]
+    assert pair.statuses(move_b) == ["executing"]
     pair.wait_terminal(slow_a, 2.0)
     assert pair.terminal(move_b).status == "superseded"  # type: ignore[union-attr]
-    assert pair.statuses(move_a)[:2] == ["queued", "executing"]
+    assert pair.statuses(move_a)[:2] == ["queued", "executing"]  # it waited behind slow_a
     assert pair.wait_terminal(slow_b, 5.0).status == "done"
     assert pair.wait_terminal(move_a, 30.0).status == "done"
 
@@ -530,11 +530,11 @@ def test_a_controller_loss_rtl_cut_short_by_a_link_loss_is_flown_when_it_returns
     pair.run_until(lambda: pair.sim.ctl.mode == CopterMode.RTL, 10.0)
     pair.link_up = False
     pair.run(3.0)
-    first = next(a for a in pair.of("vehicle") if a.command == "rtl")
+    first = next(a for a in pair.issued("vehicle") if a.command == "rtl")
     assert pair.terminal(first.id).status == "failed"  # type: ignore[union-attr]
     pair.link_up = True
-    pair.run_until(lambda: len([a for a in pair.of("vehicle") if a.command == "rtl"]) > 3, 5.0)
-    second = [a for a in pair.of("vehicle") if a.command == "rtl" and a.status == "queued"][-1]
+    pair.run_until(lambda: len([a for a in pair.issued("vehicle") if a.command == "rtl"]) > 1, 5)
+    second = [a for a in pair.issued("vehicle") if a.command == "rtl"][-1]
     assert second.id != first.id  # tracked again (and holding motion control) until landed
     assert pair.wait_terminal(second.id, 120.0).status == "done"
     assert not pair.sim.armed

@@ -31,7 +31,7 @@ from fabric import keys, messages, signing
 from fabric.errors import DecodeError, InvalidKeyError
 from fabric.messages import Ack, Status, VehicleState
 from vehicles import mavlink as mav
-from vehicles.agent import router, safety, stopping
+from vehicles.agent import acks, router, safety, stopping
 from vehicles.agent.commands.start import SHARED_KEY as MISSION_START
 from vehicles.agent.config import SourcePolicy, VehicleConfig
 from vehicles.agent.executor import (
@@ -803,8 +803,13 @@ class VehicleCore:
         )  # fmt: skip
 
     def _drain(self) -> list[Effect]:
+        """The turn's effects, with only the acks of states that lasted (:mod:`.acks`)."""
         out, self._out = self._out, []
-        return out
+        return acks.coalesce(out, _ack_ident)
+
+
+def _ack_ident(eff: Effect) -> tuple[str, str] | None:
+    return (eff.ack.source, eff.ack.id) if isinstance(eff, AckPublish) else None
 
 
 _CARRIED_MODES: dict[int, str] = {mav.CopterMode.RTL: "rtl", mav.CopterMode.LAND: "land"}

@@ -209,7 +209,7 @@ def tables(rows: list[Row], args: argparse.Namespace) -> str:
                  round(r.signing_added_us, 1), r.delivered.p50,
                  r.signed_delivered.p50 if r.signed_delivered else None]
                 for r in rows if r.signed]  # fmt: skip
-        out += ["", "signed commands, same run (HMAC-SHA256 checked by the vehicle agent, "
+        out += ["", "signed commands, same run (keyed BLAKE2s checked by the vehicle agent, "
                 "acks signed back)", render(headers, body)]  # fmt: skip
     return "\n".join(out)
 
