@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # small numpy products must not spin OpenBLAS threads on a 2-core machine
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-all lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,8 +20,12 @@ $(STAMP): pyproject.toml | $(BIN)/python
 demo: $(STAMP)
 	$(BIN)/uav demo --vehicles 2 --speedup 4 --out demo-out
 
+# two workers: most integration tests wait on simulated flight, so they overlap well
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+
+test-all: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2
 
 lint: $(STAMP)
 	$(BIN)/ruff check fabric vehicles agents tests

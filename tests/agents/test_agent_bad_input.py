@@ -65,6 +65,7 @@ def relayed_flight(rig: Rig) -> tuple[Relay, Proc, Watch, Watch]:
     return relay, agent, state, camera
 
 
+@pytest.mark.slow
 def test_camera_that_stops_delivering(rig: Rig) -> None:
     relay, agent, state, camera = relayed_flight(rig)
     relay.mode = "stop"
@@ -116,6 +117,7 @@ def test_frames_of_the_wrong_size_or_type(rig: Rig) -> None:
     assert camera.items[-1].counters["bad_frames"] >= 5
 
 
+@pytest.mark.slow
 def test_vehicle_that_rejects_the_commands(rig: Rig) -> None:
     rig.sim()
     rig.vehicle("[safety]\nspeed_cap_m_s = 1.5\n")  # the rows are followed at 2 m/s

@@ -31,7 +31,11 @@ def _metrics(cl: ClosedLoop) -> tuple[float, list[float], list[int]]:
     return rms, dm.row_coverage(path, geom), legs
 
 
-@pytest.mark.parametrize(("seed", "speed"), [(1, 2.0), (2, 2.0), (4, 2.0), (3, 5.0)])
+@pytest.mark.parametrize(
+    ("seed", "speed"),
+    [pytest.param(1, 2.0, marks=pytest.mark.slow), pytest.param(2, 2.0, marks=pytest.mark.slow),
+     (4, 2.0), (3, 5.0)],
+)  # fmt: skip
 def test_follows_every_row_of_the_default_field(seed: int, speed: float) -> None:
     """Seed 4 at 2 m/s once settled on the neighbour row at a row start, where only the
     far ends of the rows were in view; 5 m/s is the thesis' second field speed."""

@@ -101,7 +101,10 @@ def test_sigkill_at_take_off_leaves_it_to_the_controller_loss_rule(rig: Rig) -> 
     _landed_home(rig)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
+@pytest.mark.parametrize(
+    "sig", [signal.SIGTERM, pytest.param(signal.SIGKILL, marks=pytest.mark.slow)],
+    ids=["sigterm", "sigkill"],
+)  # fmt: skip
 def test_a_crop_row_agent_stopped_mid_row_leaves_the_copter_landed_at_home(
     rig: Rig, sig: signal.Signals
 ) -> None:

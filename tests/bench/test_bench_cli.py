@@ -49,6 +49,7 @@ def test_latency_router_table() -> None:
     float(rows[0][8])  # the executed/floor ratio is a number
 
 
+@pytest.mark.slow
 def test_latency_peer_json_with_thesis_baseline_and_plot(tmp_path: Path) -> None:
     plot = tmp_path / "latency.png"
     out = run_bench("latency", "--agents", "2", "--messages", "3", "--mode", "peer",
@@ -79,6 +80,7 @@ def test_throughput_json() -> None:
     assert all(s == 6 for s in tel["streams"])  # 2 vehicles x 3 topics, every subscriber
 
 
+@pytest.mark.slow
 def test_soak_json() -> None:
     out = run_bench("soak", "--minutes", "0.05", "--sample-s", "1", "--warmup-s", "0.5",
                     "--json")  # fmt: skip

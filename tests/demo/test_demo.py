@@ -44,6 +44,7 @@ def test_demo_two_vehicles_meets_the_targets(tmp_path: Path) -> None:
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_demo_over_sitl_renders_the_field_with_uav_camera(tmp_path: Path) -> None:
     """--autopilot sitl: uav sitl (here the SITL stand-in, which serves uav sim without its
     cameras) and a uav camera per vehicle; a small field keeps the run short."""

@@ -243,6 +243,7 @@ def _router(*extra: str) -> Iterator[str]:
         proc.stop()
 
 
+@pytest.mark.slow
 def test_two_agents_that_meet_anyway_both_report_the_conflict() -> None:
     """Two networks, each with its vehicle 1 (the start-up check saw nobody), joined by a
     third router: a race the start-up check cannot see. Both publish the conflict on their
