@@ -20,7 +20,8 @@ def ident(eff: tuple[str, str, str] | str) -> tuple[str, str] | None:
     ("turn", "published"),
     [
         # arrives and starts in one turn: no separate queued
-        ([("a", "1", "queued"), "start", ("a", "1", "executing")], ["start", ("a", "1", "executing")]),
+        ([("a", "1", "queued"), "start", ("a", "1", "executing")],
+         ["start", ("a", "1", "executing")]),
         # arrives, starts and completes in one turn: the terminal ack alone
         ([("a", "1", "queued"), ("a", "1", "executing"), "mav", ("a", "1", "done")],
          ["mav", ("a", "1", "done")]),
