@@ -36,8 +36,4 @@ def coalesce(effects: Sequence[E], ident: Callable[[E], tuple[str, str] | None])
             acks += 1
     if acks == len(last):  # at most one ack per command: nothing to drop
         return list(effects)
-    return [
-        eff
-        for i, eff in enumerate(effects)
-        if (who := ident(eff)) is None or last[who] == i
-    ]
+    return [eff for i, eff in enumerate(effects) if (who := ident(eff)) is None or last[who] == i]
