@@ -62,6 +62,12 @@ def add_parser(sub: Any) -> None:
         default=5.0,
         help="after a start, wait this long for a good camera frame, else refuse it, s",
     )
+    parser.add_argument(
+        "--trace",
+        metavar="FILE",
+        help="write one JSON line per frame (its times, the commands it sent) to FILE, for "
+        "`uav bench loop`",
+    )
     lifecycle.add_arguments(parser)
     session.add_arguments(parser)
     parser.set_defaults(func=run)

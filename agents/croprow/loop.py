@@ -24,10 +24,12 @@ from typing import Any
 
 from agents import lifecycle
 from agents.camera.health import CameraHealth
+from agents.croprow.trace import FrameTrace
 from agents.mission.croprow import CropRowMission, Guidance, MissionConfig, Send, StateChange
 from agents.mission.start import StartGate
 from agents.runtime import AgentRuntime
 from agents.vision import croprow, follower
+from fabric.client import CommandHandle
 from fabric.messages import Ack, CropRowDetection, RowLine
 
 log = logging.getLogger(__name__)
@@ -61,6 +63,8 @@ class CropRowLoop:
                               needs_camera=True, camera_wait_s=args.camera_wait)  # fmt: skip
         self.handover: tuple[bool, str] | None = None  # how a stop in flight handed over
         self._last: tuple[str, str] = ("idle", "")
+        trace = getattr(args, "trace", None)
+        self.trace = FrameTrace(trace) if trace else None  # for `uav bench loop`
 
     def clock(self) -> float:
         """The mission's clock: the wall clock. Its row logic is in metres, so only the
@@ -82,8 +86,10 @@ class CropRowLoop:
             now = self.clock()
             self._camera_report(now)
             self._inputs(now)
-            if frame is not None:
+            if frame is not None and self.trace is None:
                 self._perform(self.mission.on_frame(self._guidance(frame), now))
+            elif frame is not None:
+                self._traced(frame, now)
             self._perform(self.mission.tick(now))
         if self.rt.stop.is_set() and self.mission.state not in ("idle", "done"):
             effects = self.mission.stop(self.rt.stop_reason)
@@ -146,11 +152,22 @@ class CropRowLoop:
             )
         return guidance
 
-    def _perform(self, effects: list[Any]) -> None:
+    def _traced(self, frame: Any, now: float) -> None:
+        """One frame as the loop takes it, its times and commands written to the trace."""
+        guidance = self._guidance(frame)
+        seen = time.time()
+        handles = self._perform(self.mission.on_frame(guidance, now))
+        if self.trace is not None:
+            self.trace.frame(frame, seen, handles, self.camera.source.stats.dropped)
+
+    def _perform(self, effects: list[Any]) -> list[CommandHandle]:
+        """Perform the mission's effects; the handles of the commands sent."""
+        sent = []
         for eff in effects:
             if isinstance(eff, Send):
                 handle = self.rt.client.send(self.rt.vehicle, eff.name, eff.args, ttl_s=eff.ttl_s)
                 handle.add_done_callback(functools.partial(self._acked, eff.tag))
+                sent.append(handle)
             elif isinstance(eff, StateChange):
                 if eff.state == "rtl" and self._last[0] == "hold" and not self.aborted:
                     self.aborted = f"{self._last[1]}; then {eff.detail}"
@@ -159,6 +176,7 @@ class CropRowLoop:
                     self.rt.mission_started = True  # airborne: landing from now on ends it
                 log.info("%s: %s (%s)", self.rt.name, eff.state, eff.detail)
                 self.rt.publish_state(eff.state, eff.detail, vars(self.mission.counters))
+        return sent
 
     def _acked(self, tag: str, ack: Ack) -> None:
         self.acks.put((tag, ack))  # on a zenoh thread: hand over
@@ -177,6 +195,8 @@ class CropRowLoop:
         detail = f"{c.frames} good and {c.bad} bad frames, {c.silences} silences"
         self.rt.publish_state("closed", detail, c.counters(), topic="camera")
         c.close()
+        if self.trace is not None:
+            self.trace.close()
 
 
 def see(
