@@ -63,6 +63,7 @@ class CropRowLoop:
                               needs_camera=True, camera_wait_s=args.camera_wait)  # fmt: skip
         self.handover: tuple[bool, str] | None = None  # how a stop in flight handed over
         self._last: tuple[str, str] = ("idle", "")
+        self._rows: tuple[int, Any, Any, float] | None = None  # the detection to publish
         trace = getattr(args, "trace", None)
         self.trace = FrameTrace(trace) if trace else None  # for `uav bench loop`
 
@@ -88,6 +89,7 @@ class CropRowLoop:
             self._inputs(now)
             if frame is not None and self.trace is None:
                 self._perform(self.mission.on_frame(self._guidance(frame), now))
+                self._publish_rows()
             elif frame is not None:
                 self._traced(frame, now)
             self._perform(self.mission.tick(now))
@@ -144,13 +146,16 @@ class CropRowLoop:
         det, g, guidance = see(frame.image, camera, self.method)
         self.seq += 1
         if self.seq % 2 == 0:  # half the frames is plenty for viewers
-            self.rt.publish(
-                "rows",
-                detection_message(
-                    self.rt.vehicle, self.seq, det, g, getattr(frame, "time_boot_s", 0.0) or 0.0
-                ),
-            )
+            # built and published after the frame's commands: it must not delay the setpoint
+            self._rows = (self.seq, det, g, getattr(frame, "time_boot_s", 0.0) or 0.0)
         return guidance
+
+    def _publish_rows(self) -> None:
+        """The detection of the last frame, for viewers (every other frame)."""
+        if self._rows is not None:
+            seq, det, g, time_boot_s = self._rows
+            self._rows = None
+            self.rt.publish("rows", detection_message(self.rt.vehicle, seq, det, g, time_boot_s))
 
     def _traced(self, frame: Any, now: float) -> None:
         """One frame as the loop takes it, its times and commands written to the trace."""
@@ -159,6 +164,7 @@ class CropRowLoop:
         handles = self._perform(self.mission.on_frame(guidance, now))
         if self.trace is not None:
             self.trace.frame(frame, seen, handles, self.camera.source.stats.dropped)
+        self._publish_rows()
 
     def _perform(self, effects: list[Any]) -> list[CommandHandle]:
         """Perform the mission's effects; the handles of the commands sent."""

@@ -103,3 +103,20 @@ def test_gcs_json() -> None:
     stream = data["stream"]
     assert stream["gcs_msgs"] > 0  # the ground station got the vehicle's MAVLink
     assert stream["puts"] > 0
+
+
+def test_loop_json() -> None:
+    out = run_bench("loop", "--frames", "30", "--warmup", "5", "--speedup", "10", "--json")
+    data = json.loads(out)
+    frames = data["frames"]
+    assert frames["published"] == 30
+    assert frames["taken"] + frames["dropped"] == 30
+    assert frames["taken"] > 0
+    assert frames["executed"] + frames["not_executed"] == frames["commands"]
+    assert frames["executed"] > 0
+    names = ("frame_delivery", "vision", "decision", "command_delivery", "vehicle_agent", "total")
+    assert set(data["stages"]) == {f"{n}_ms" for n in names}
+    total = data["stages"]["total_ms"]
+    assert total["n"] == frames["executed"]
+    assert is_triple({k: total[k] for k in ("p50", "mean", "p99")})
+    assert set(data["cpu_percent"]) == {"agent", "vehicle"}

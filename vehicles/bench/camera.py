@@ -35,7 +35,7 @@ POSE_HZ = 50.0  # take every telemetry sample as a pose (the agent sends 10 Hz)
 
 
 def field_of_size(width: int, height: int, base: FieldSpec | None = None) -> FieldSpec:
-    """The field (default: the simulator's default one) with its camera at ``width`` x ``height``."""
+    """The field (default: the simulator's own) with its camera at ``width`` x ``height``."""
     spec = base or default_field()
     camera = msgspec.structs.replace(spec.camera, width_px=width, height_px=height)
     return msgspec.structs.replace(spec, camera=camera)
@@ -66,9 +66,7 @@ class Published:
 
 
 class BenchCamera:
-    def __init__(
-        self, session: zenoh.Session, vehicle: str, spec: FieldSpec, hz: float
-    ) -> None:  # fmt: skip
+    def __init__(self, session: zenoh.Session, vehicle: str, spec: FieldSpec, hz: float) -> None:
         self.session = session
         self.vehicle = vehicle
         self.spec = spec

@@ -51,7 +51,9 @@ def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(p) for p in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 320x240, not {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT, e.g. 320x240, not {text!r}"
+        ) from None
     if not (16 <= w <= 4096 and 16 <= h <= 4096):
         raise argparse.ArgumentTypeError("width and height must be within 16..4096")
     return w, h
@@ -65,8 +67,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--hz", type=float, default=30.0, help="camera frames per second (30)")
     p.add_argument("--size", type=_size, default=(320, 240), help="frame size (320x240)")
     p.add_argument("--frames", type=int, default=1000, help="frames measured (1000)")
-    p.add_argument("--warmup", type=int, default=60,
-                   help="frames after the mission streams setpoints, before measuring (60)")  # fmt: skip
+    p.add_argument(
+        "--warmup",
+        type=int,
+        default=60,
+        help="frames once the mission streams setpoints, before measuring (60)",
+    )
     p.add_argument("--speedup", type=float, default=1.0, help="the simulator's --speedup (1)")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     p.set_defaults(func=run)
@@ -79,9 +85,7 @@ class MissionWatch:
         assert rig.session is not None
         self.state = ""
         self._changed = threading.Condition()
-        self._sub = rig.session.declare_subscriber(
-            keys.data(VEHICLE, "croprow", "state"), self._on
-        )
+        self._sub = rig.session.declare_subscriber(keys.data(VEHICLE, "croprow", "state"), self._on)
 
     def _on(self, sample: Any) -> None:
         try:
@@ -99,8 +103,9 @@ class MissionWatch:
                 left = deadline - time.monotonic()
                 if left <= 0 or agent.popen.poll() is not None:
                     tail = "\n  ".join(agent.lines[-15:])
+                    state = self.state or "unknown"
                     raise ChildError(f"the crop-row mission never streamed setpoints (state "
-                                     f"{self.state or 'unknown'}); agent output:\n  {tail}")  # fmt: skip
+                                     f"{state}); agent output:\n  {tail}")  # fmt: skip
                 self._changed.wait(min(left, 0.5))
 
     def close(self) -> None:
@@ -129,7 +134,8 @@ def wait_trace(path: Path, last_seq: int, agent: Child, timeout_s: float) -> Non
 
 
 def measure(rig: Rig, args: argparse.Namespace, trace: Path) -> tuple[LoopResult, dict[str, Any]]:
-    assert rig.session is not None and rig.traces is not None
+    assert rig.session is not None
+    assert rig.traces is not None
     camera = BenchCamera(rig.session, VEHICLE, field_of_size(*args.size), args.hz)
     watch = MissionWatch(rig)
     agent = Child([*UAV, "agent", "croprow", "--vehicle", VEHICLE, "--start", "now",
