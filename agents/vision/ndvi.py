@@ -19,7 +19,11 @@ Two uint8 bands take only 65,536 value pairs, so the per-frame mean (thesis eq. 
 computed exactly from the joint 256x256 histogram of the two bands (one ``cv2.calcHist``
 pass, no per-pixel float work) weighted by a float64 table of the index: the result equals
 a float64 per-pixel computation to rounding (~1e-15), far inside the 1e-4 contract, and
-runs ~15x faster than the straightforward numpy float64 version. Pixels whose denominator
+runs ~15x faster than the straightforward numpy float64 version. In a large frame whose two
+bands are adjacent bytes of each pixel (GNDVI: green, then red in BGR), each pixel's pair is
+read as one uint16 code ``256 a + b`` (one strided copy), and the 65,536-bin 1D histogram of
+the codes (OpenCV's 16-bit path) is the same joint histogram, sooner than the 2D one; two
+separate bands are interleaved into codes first (``cv2.merge``). Pixels whose denominator
 is zero (a = b = 0, e.g. a black frame) have no defined index: they are excluded from the
 mean and counted in ``zero_denominator_pixels``; a frame with no valid pixel has mean 0.0
 and ``valid_pixels == 0`` (never NaN). The per-pixel map is float32 (error < 1e-7) with 0.0
@@ -33,6 +37,7 @@ variant (background class ``<= t`` when searching, vegetation ``>= t`` when appl
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 from typing import Literal
@@ -54,6 +59,9 @@ DEFAULT_VEGETATION_THRESHOLD = 0.2
 _HIST_CHUNK_PIXELS = 1 << 23
 # Below this many pixels a per-pixel float64 pass is cheaper than the histogram.
 _DIRECT_PIXELS = 1 << 16
+# From this many pixels two bands are histogrammed as uint16 codes (the copy into codes and
+# the 16-bit histogram's fixed cost are repaid); below, the 2D histogram is cheaper.
+_CODE_PIXELS = 1 << 20
 _CHANNEL = {"bgr": {"red": 2, "green": 1, "blue": 0}, "rgb": {"red": 0, "green": 1, "blue": 2}}
 _BANDS: dict[str, tuple[str, str]] = {"gndvi": ("red", "green"), "infragram": ("red", "blue")}
 
@@ -115,11 +123,45 @@ def _histogram(images: list[U8], channels: list[int]) -> npt.NDArray[np.float64]
     return hist
 
 
+def _code_histogram(
+    codes_of: Callable[[int, int], npt.NDArray[np.uint16]], h: int, w: int
+) -> npt.NDArray[np.float64]:
+    """(256, 256) float64 histogram of the uint16 codes ``256 hi + lo`` of (H, W) pixels,
+    ``codes_of(top, rows)`` giving those of ``rows`` rows from ``top``: ``h[hi, lo]``. In
+    chunks whose counts stay exact (calcHist counts in float32)."""
+    rows = max(1, _HIST_CHUNK_PIXELS // w)
+    hist = np.zeros(65536, dtype=np.float64)
+    for top in range(0, h, rows):
+        codes = codes_of(top, min(rows, h - top))
+        hist += cv2.calcHist([codes], [0], None, [65536], [0, 65536]).reshape(-1)
+    return hist.reshape(256, 256)
+
+
+def _band_codes(a: U8, b: U8) -> Callable[[int, int], npt.NDArray[np.uint16]]:
+    def codes(top: int, rows: int) -> npt.NDArray[np.uint16]:
+        pairs = cv2.merge([b[top : top + rows], a[top : top + rows]])  # (rows, W, 2): b low
+        return np.asarray(pairs.view("<u2").reshape(pairs.shape[:2]))
+
+    return codes
+
+
+def _channel_codes(frame: U8, low: int) -> Callable[[int, int], npt.NDArray[np.uint16]]:
+    """Channels ``low`` and ``low + 1``, side by side in each pixel, read as one uint16."""
+
+    def codes(top: int, rows: int) -> npt.NDArray[np.uint16]:
+        pair = frame[top : top + rows, :, low : low + 2]
+        return np.ascontiguousarray(pair.view("<u2")[:, :, 0])
+
+    return codes
+
+
 def joint_histogram(a: U8, b: U8) -> npt.NDArray[np.float64]:
     """(256, 256) float64 counts: ``h[i, j]`` = number of pixels with a = i and b = j."""
     a, b = check_band(a, "a"), check_band(b, "b")
     if a.shape != b.shape:
         raise ValueError(f"bands differ in shape: {a.shape} vs {b.shape}")
+    if a.size >= _CODE_PIXELS:
+        return _code_histogram(_band_codes(a, b), *a.shape)
     return _histogram([a, b], [0, 1])
 
 
@@ -128,14 +170,25 @@ def frame_histogram(
 ) -> npt.NDArray[np.float64]:
     """(256, 256) float64 joint histogram of the (NIR, visible) channels of a frame."""
     nir, vis = _channels(index, order)
-    return _histogram([check_frame(frame)], [nir, vis])
+    f = check_frame(frame)
+    h, w = f.shape[:2]
+    if abs(nir - vis) == 1 and h * w >= _CODE_PIXELS and f.strides[2] == 1:
+        # the two channels are adjacent bytes of each pixel: read them as one uint16 code
+        hist = _code_histogram(_channel_codes(f, min(nir, vis)), h, w)
+        return hist if nir > vis else np.ascontiguousarray(hist.T)
+    return _histogram([f], [nir, vis])
 
 
 @cache
-def _vegetation_mask(threshold: float) -> npt.NDArray[np.float64]:
-    mask = (_index_table() > threshold).astype(np.float64).ravel()
-    mask.setflags(write=False)
-    return mask
+def _weights(threshold: float) -> npt.NDArray[np.float64]:
+    """(3, 65536) float64 per value pair: the index, 1 where it exceeds ``threshold`` (the
+    vegetation), and the index there; the (0, 0) pair has no index and weighs 0 in each."""
+    index = _index_table().ravel()
+    mask = (index > threshold).astype(np.float64)
+    mask[0] = 0.0
+    weights = np.stack([index, mask, mask * index])
+    weights.setflags(write=False)
+    return weights
 
 
 def stats_from_histogram(
@@ -147,12 +200,11 @@ def stats_from_histogram(
     valid = round(float(flat.sum())) - zero
     if valid <= 0:
         return IndexStats(0.0, 0, zero, 0.0, vegetation_threshold)
-    # The (0, 0) cell has index 0 and mask 0: it drops out of both sums by itself.
-    # einsum, not a BLAS dot: OpenBLAS would thread a 65,536-long dot (one-thread contract).
-    mean = float(np.einsum("i,i->", flat, _index_table().ravel())) / valid
-    mask = _vegetation_mask(float(vegetation_threshold))
-    vegetated = float(np.einsum("i,i->", flat, mask))
-    veg_sum = float(np.einsum("i,i,i->", flat, mask, _index_table().ravel()))
+    # One pass over the counts for the three sums; the (0, 0) cell weighs 0 in each.
+    # einsum, not a BLAS product: OpenBLAS would thread it (the one-thread contract).
+    weights = _weights(float(vegetation_threshold))
+    index_sum, vegetated, veg_sum = (float(x) for x in np.einsum("ij,j->i", weights, flat))
+    mean = index_sum / valid
     return IndexStats(
         mean=min(1.0, max(-1.0, mean)),
         valid_pixels=valid,
