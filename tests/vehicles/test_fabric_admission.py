@@ -11,7 +11,7 @@ from vehicles.agent.config import Authority, SourcePolicy, VehicleConfig, replac
 from vehicles.agent.fabricport import Admission, mode_of
 from vehicles.mavlink import Codec
 
-GCS_KEY, AGENT_KEY = signing.new_key(), signing.new_key()
+GCS_KEY, AGENT_KEY = bytes(range(32)), bytes(range(32, 64))  # fixed: test ids stay stable
 KEY = keys.mavlink_to("1")
 WALL = 1_700_000_000.0
 FRAMES = Codec(255, 190).pack("HEARTBEAT") + Codec(255, 190).pack("PARAM_REQUEST_LIST")
