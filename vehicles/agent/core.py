@@ -126,6 +126,7 @@ class VehicleCore:
         self.streams = StreamRequests(config.rates)
         self._auto_ids = itertools.count(1)
         self._out: list[Effect] = []
+        self._acks_out = 0  # AckPublish effects in _out (one: nothing to coalesce)
         self._next_fast = now
         self._next_slow = now
         self._next_heartbeat = now
@@ -210,6 +211,7 @@ class VehicleCore:
         ack = Ack(id=cmd_id, command=name, status="rejected", vehicle=self.vehicle,
                   source=source, detail=reason)  # fmt: skip
         self._out.append(AckPublish(ack, enc, key))  # type: ignore[arg-type]
+        self._acks_out += 1
 
     def _decode(self, key_name: str, payload: bytes) -> tuple[Any, Any] | None:
         """The decoded command and the registered spec of its key, or None (answered)."""
@@ -443,6 +445,7 @@ class VehicleCore:
         ack = Ack(id=req.id, command=req.name, status=eff.status, vehicle=self.vehicle,
                   source=req.source, detail=eff.detail, result=eff.result)  # fmt: skip
         self._out.append(AckPublish(ack, req.encoding, req.meta.get("key")))  # type: ignore[arg-type]
+        self._acks_out += 1
 
     def _start(self, req: Request, now: float) -> None:
         spec = self.registry.get(req.name)
@@ -805,6 +808,10 @@ class VehicleCore:
     def _drain(self) -> list[Effect]:
         """The turn's effects, with only the acks of states that lasted (:mod:`.acks`)."""
         out, self._out = self._out, []
+        if self._acks_out < 2:
+            self._acks_out = 0
+            return out
+        self._acks_out = 0
         return acks.coalesce(out, _ack_ident)
 
 
