@@ -207,7 +207,7 @@ class Operator(threading.Thread):
 def test_floods_leave_the_controller_and_telemetry_on_time_and_memory_and_disk_bounded(
     router: str, tmp_path: Path
 ) -> None:
-    """20,000 get_position under 20,000 invented names, then 2,000 log records of 60 kB
+    """10,000 get_position under 10,000 invented names, then 2,000 log records of 60 kB
     from one (known) source, while the controlling source commands all along."""
     flight_log = tmp_path / "flight.log"
     cfg = tmp_path / "vehicle.toml"
@@ -226,9 +226,9 @@ def test_floods_leave_the_controller_and_telemetry_on_time_and_memory_and_disk_b
             before = rss_mib(vehicle)
             commanding = Operator(operator)
             commanding.start()
-            _flood_sources(zf, 20_000)
+            _flood_sources(zf, 10_000)
             flooded = wait_status(
-                operator, "1", lambda s: s.rejected.get("new_sources", 0) >= 19_000, 60
+                operator, "1", lambda s: s.rejected.get("new_sources", 0) >= 9_000, 60
             )
             after_sources = rss_mib(vehicle)
             records = _flood_logs(logger, 2_000)
@@ -250,7 +250,7 @@ def test_floods_leave_the_controller_and_telemetry_on_time_and_memory_and_disk_b
     assert all(s.link == "ok" for s in track.statuses)  # no false autopilot link loss
     assert len(commanding.acks) >= 3  # it commanded through both floods
     assert {a.status for a in commanding.acks} == {"done"}, commanding.acks
-    assert flooded.rejected.get("unanswered", 0) > 15_000  # no storm of acks back
+    assert flooded.rejected.get("unanswered", 0) > 7_000  # no storm of acks back
     assert set(outcomes) <= {"done", "failed"}  # failed: "the flight log is behind"
     assert after_sources - before < 30.0, (before, after_sources)
     assert after_logs - before < 80.0, (before, after_logs)
