@@ -14,7 +14,7 @@ import importlib
 import logging
 import sys
 from collections.abc import Callable, Sequence
-from importlib.metadata import entry_points
+from importlib.metadata import PackageNotFoundError, entry_points, version
 from typing import Any
 
 from fabric.errors import FabricError
@@ -30,11 +30,25 @@ def _groups(sub: Any, names: Sequence[str]) -> dict[str, Any]:
     return groups
 
 
+def version_line() -> str:
+    """``uav-fabric 0.1.0 (eclipse-zenoh 1.10.2, pymavlink 2.4.50, Python 3.11.7)``."""
+
+    def of(dist: str) -> str:
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            return "not installed"
+
+    deps = f"eclipse-zenoh {of('eclipse-zenoh')}, pymavlink {of('pymavlink')}"
+    return f"uav-fabric {of('uav-fabric')} ({deps}, Python {sys.version.split()[0]})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="uav", description="uav-fabric: many UAVs and many vision agents over Eclipse Zenoh"
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    parser.add_argument("--version", action="version", version=version_line())
     sub = parser.add_subparsers(dest="command", required=True)
     found = {ep.name: ep.value for ep in entry_points(group="uav.commands")}
     groups = _groups(sub, list(found))

@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,11 +85,49 @@ class Profile:
         return (DEFAULT_SECURE_LISTEN if self.credentials.cert else DEFAULT_ROUTER_LISTEN,)
 
 
+_RUST_PLACE = re.compile(r"\s*\bat (?:\S*/)?\S+\.rs:\d+\.?")  # " at /root/.cargo/.../x.rs:615."
+_MESSAGE = re.compile(r'msg: "((?:[^"\\]|\\.)*)"')
+_LOCATION = re.compile(r"line: (\d+), column: (\d+)")
+_PEST = re.compile(r"-->\s*(\d+):(\d+).*?=\s*(.*)", re.DOTALL)  # a JSON5 syntax error
+MAVLINK_SPELLING = re.compile(r"(tcp|udp|udpin|udpout|tls|quic|ws):([^/:]+|\[[^]]+\]):(\d+)")
+
+
+def zenoh_message(exc: BaseException, *, locate: bool = False) -> str:
+    """A zenoh error as one line for a person: the message of its Rust error without the
+    Rust source places, on one line (``locate``: with the line and column it names, for
+    a config file)."""
+    text = _RUST_PLACE.sub("", str(exc))
+    where = ""
+    if (pest := _PEST.search(text)) is not None:
+        line, column, text = pest.groups()
+        where = f"line {line}, column {column}: "
+    elif (found := _MESSAGE.search(text)) is not None:
+        place = _LOCATION.search(text[found.end() :])
+        text = found.group(1).replace('\\"', '"')
+        where = f"line {place.group(1)}, column {place.group(2)}: " if place else ""
+    text = re.sub(r"(?:Single|Str)\(\"?([^()\"]*)\"?\)", r"\1", text)
+    text = " ".join(text.split()).rstrip(".! ")
+    return (where if locate else "") + text
+
+
+def check_endpoint(text: str) -> str:
+    """``text`` if it is a zenoh endpoint (PROTOCOL/ADDRESS); the MAVLink spelling
+    ``tcp:HOST:PORT`` is refused with the zenoh one it means."""
+    if (m := MAVLINK_SPELLING.fullmatch(text)) is not None:
+        proto = "udp" if m.group(1).startswith("udp") else m.group(1)
+        raise ConfigError(
+            f"endpoint {text!r} is the MAVLink spelling: did you mean {proto}/{m.group(2)}:"
+            f"{m.group(3)}? (zenoh endpoints are PROTOCOL/HOST:PORT; tcp:HOST:PORT is how "
+            "--autopilot names a MAVLink link)"
+        )
+    return text
+
+
 def _insert(conf: zenoh.Config, path: str, value: object) -> None:
     try:
         conf.insert_json5(path, json.dumps(value))
     except zenoh.ZError as exc:
-        raise ConfigError(f"zenoh config {path}={value!r}: {exc}") from None
+        raise ConfigError(f"zenoh config {path}={value!r}: {zenoh_message(exc)}") from None
 
 
 def make_config(profile: Profile) -> zenoh.Config:
@@ -97,7 +136,8 @@ def make_config(profile: Profile) -> zenoh.Config:
         try:
             conf = zenoh.Config.from_file(profile.config_file)
         except (zenoh.ZError, OSError) as exc:
-            raise ConfigError(f"cannot load zenoh config {profile.config_file}: {exc}") from None
+            what = zenoh_message(exc, locate=True) if isinstance(exc, zenoh.ZError) else exc
+            raise ConfigError(f"cannot load zenoh config {profile.config_file}: {what}") from None
     else:
         conf = zenoh.Config()
         _insert(conf, "transport/link/tx/lease", profile.lease_ms)
@@ -105,6 +145,8 @@ def make_config(profile: Profile) -> zenoh.Config:
         _insert(conf, "timestamping/enabled", True)
         _insert(conf, "scouting/multicast/enabled", profile.multicast and profile.mode != "client")
     _insert(conf, "mode", profile.mode)
+    for given in (*profile.connect, *profile.listen):
+        check_endpoint(given)
     if profile.connect:
         _insert(conf, "connect/endpoints", list(profile.connect))
     listen = profile.listen or (() if profile.config_file else profile.default_listen())
@@ -159,7 +201,7 @@ def open_session(profile: Profile) -> zenoh.Session:
                 "without a certificate from its CA or with a wrong password)"
             )
         raise ConfigError(
-            f"cannot open a zenoh {profile.mode} session on {where}: {exc}{hint}"
+            f"cannot open a zenoh {profile.mode} session on {where}: {zenoh_message(exc)}{hint}"
         ) from None
     _remember(opened, profile.fleet)
     return opened

@@ -70,6 +70,20 @@ class Proc:
             with contextlib.suppress(queue.Empty):
                 self._new.get(timeout=min(left, 0.5))
 
+    def wait_for_count(self, pattern: str, count: int, timeout_s: float = 20.0) -> None:
+        """Until ``count`` output lines match ``pattern``; fails on timeout."""
+        rx = re.compile(pattern)
+        deadline = time.monotonic() + timeout_s
+        while sum(1 for line in self.lines if rx.search(line)) < count:
+            left = deadline - time.monotonic()
+            if left <= 0 or (self.popen.poll() is not None and self._new.empty()):
+                raise AssertionError(
+                    f"{self.argv[3:6]}: fewer than {count} lines matching {pattern!r}; "
+                    "output:\n" + "\n".join(self.lines[-40:])
+                )
+            with contextlib.suppress(queue.Empty):
+                self._new.get(timeout=min(left, 0.5))
+
     def signal(self, sig: int) -> None:
         if self.popen.poll() is None:
             os.killpg(self.popen.pid, sig)

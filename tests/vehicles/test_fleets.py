@@ -215,7 +215,7 @@ def _no_autopilot() -> str:
 def test_a_second_vehicle_agent_with_a_live_id_is_refused(router: str) -> None:
     first = Proc(vehicle_argv("1", _no_autopilot(), ["--connect", router]))
     try:
-        first.wait_for("vehicle 1 ready in fleet default")
+        first.wait_for("vehicle 1 online in fleet default")
         with open_session(Profile(mode="client", connect=(router,))) as zs:
             (running,) = presence.answers(zs, "1")
         second = run_uav(*vehicle_argv("1", _no_autopilot(), ["--connect", router])[3:])
@@ -254,7 +254,7 @@ def test_two_agents_that_meet_anyway_both_report_the_conflict() -> None:
             agents.append(Proc(vehicle_argv("1", _no_autopilot(),
                                             ["--connect", net, "--fleet", "field"])))  # fmt: skip
             stack.callback(agents[-1].stop)
-            agents[-1].wait_for("ready in fleet field")
+            agents[-1].wait_for("online in fleet field")
         profiles = [Profile(mode="client", connect=(net,), fleet="field") for net in nets]
         zs = [stack.enter_context(open_session(p)) for p in profiles]
         status = [statuses(s, "1") for s in zs]

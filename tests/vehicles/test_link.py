@@ -9,7 +9,7 @@ from collections.abc import Iterator
 import pytest
 
 from vehicles.agent import link
-from vehicles.agent.link import LinkClosedError, TcpTransport, parse_endpoint
+from vehicles.agent.link import LinkClosedError, LinkError, TcpTransport, parse_endpoint
 
 
 @pytest.fixture
@@ -75,3 +75,8 @@ def test_a_write_to_a_closed_peer_is_link_closed(
     peer.close()  # a reset, as when the autopilot process dies
     with pytest.raises(LinkClosedError):
         _flood(transport, 100, 1024)
+
+
+def test_the_zenoh_spelling_of_an_autopilot_gets_the_mavlink_one() -> None:
+    with pytest.raises(LinkError, match=r"did you mean tcp:127\.0\.0\.1:5760\?"):
+        parse_endpoint("tcp/127.0.0.1:5760")

@@ -57,6 +57,7 @@ def _fleet(args: argparse.Namespace, configured: str) -> str:
 def run(args: argparse.Namespace) -> int:
     from vehicles.agent import config as vconfig  # noqa: PLC0415 - keep `uav --help` light
     from vehicles.agent.link import LinkError  # noqa: PLC0415
+    from vehicles.agent.registry import PluginError, load_plugins  # noqa: PLC0415
     from vehicles.agent.shell import VehicleAgent  # noqa: PLC0415
 
     try:
@@ -75,6 +76,10 @@ def run(args: argparse.Namespace) -> int:
     profile = dataclasses.replace(session.profile_from_args(args), fleet=_fleet(args, cfg.fleet))
     session.make_config(profile)  # fail closed (credentials, no router) before anything else
     cfg = _with_authority(cfg, args)
+    try:
+        load_plugins(cfg.plugins)  # a plugin that cannot load fails before the session opens
+    except PluginError as exc:
+        raise ConfigError(str(exc)) from None
     with session.open_session(profile) as zs:
         try:
             agent = VehicleAgent(zs, cfg, trace=args.trace_executed)
@@ -82,8 +87,12 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(str(exc)) from None
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: agent.stop.set())
-        print(f"vehicle {cfg.id} ready in fleet {profile.fleet}: autopilot {cfg.autopilot}",
-              flush=True)  # fmt: skip
+        print(f"vehicle {cfg.id} online in fleet {profile.fleet}: waiting for its autopilot "
+              f"at {cfg.autopilot}", flush=True)  # fmt: skip
+        agent.on_ready = lambda: print(
+            f"vehicle {cfg.id} ready in fleet {profile.fleet}: autopilot {cfg.autopilot}",
+            flush=True,
+        )
         agent.run()
     return 0
 

@@ -51,6 +51,12 @@ class Endpoint:
 
 
 def parse_endpoint(text: str) -> Endpoint:
+    proto, slash, address = text.partition("/")
+    if slash and proto in ("tcp", "udp", "serial") and ":" in address:
+        raise LinkError(
+            f"bad autopilot endpoint {text!r}: did you mean {proto}:{address}? (MAVLink "
+            "links are spelled KIND:HOST:PORT; PROTOCOL/HOST:PORT is for zenoh's --connect)"
+        )
     kind, _, rest = text.partition(":")
     host, _, port = rest.rpartition(":")
     if kind not in ("serial", "tcp", "udp", "udpin", "udpout") or not host or not port.isdigit():

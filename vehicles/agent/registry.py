@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import importlib
 import logging
+import traceback
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import partial
 from importlib.metadata import entry_points
 from typing import Any, TypeVar
 
@@ -44,6 +46,10 @@ log = logging.getLogger(__name__)
 Handler = Callable[[Context, Any], Flow]
 Check = Callable[[Any], str]  # converted arguments -> "" or why they are refused
 H = TypeVar("H", bound=Handler)
+
+
+class PluginError(Exception):
+    """A plugin module that cannot be imported; the message is one line saying why."""
 
 
 class ArgumentError(ValueError):
@@ -105,12 +111,44 @@ command = REGISTRY.command
 
 
 def load_plugins(modules: Iterable[str] = ()) -> list[str]:
-    """Import plugin modules (their decorators register commands); entry points too."""
+    """Import plugin modules (their decorators register commands); entry points too.
+
+    A module that cannot be imported raises :class:`PluginError`, one line: the module
+    missing (with the ``PYTHONPATH`` hint), or the error its import raised and where."""
     loaded = []
     for ep in entry_points(group="uav.vehicle_commands"):
-        ep.load()
+        _guarded(ep.value, f"entry point {ep.name!r} of uav.vehicle_commands", ep.load)
         loaded.append(ep.value)
     for module in modules:
-        importlib.import_module(module)
+        _guarded(module, "--plugin", partial(importlib.import_module, module))
         loaded.append(module)
     return loaded
+
+
+def _guarded(module: str, what: str, load: Callable[[], object]) -> None:
+    try:
+        load()
+    except ModuleNotFoundError as exc:
+        name = module.partition(":")[0]
+        missing = exc.name or name
+        if name != missing and not name.startswith(missing + "."):
+            raise PluginError(
+                f"plugin {module} ({what}) imports {missing!r}, which is not installed "
+                "(pip install it into this environment)"
+            ) from None
+        raise PluginError(
+            f"cannot import plugin {module} ({what}): no module named {missing!r}; is the "
+            "directory holding it on PYTHONPATH? (e.g. PYTHONPATH=/path/to/plugins uav "
+            "vehicle ...)"
+        ) from None
+    except SyntaxError as exc:
+        raise PluginError(f"cannot import plugin {module} ({what}): syntax error in "
+                          f"{exc.filename}, line {exc.lineno}: {exc.msg}") from None  # fmt: skip
+    except Exception as exc:  # the user's module: whatever its import raised, one line
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        log.debug("plugin %s", module, exc_info=True)
+        raise PluginError(
+            f"cannot import plugin {module} ({what}): {type(exc).__name__}: "
+            f"{printable(str(exc))} (at {last.filename}, line {last.lineno}; uav -vv for "
+            "the traceback)"
+        ) from None

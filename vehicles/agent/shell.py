@@ -9,7 +9,8 @@ letting go (the autopilot gets messages in the core's order; a write never block
 empties the outbox — acks, telemetry, log records, in the order the core made them —
 because a put may block and zenoh's threads must not. The loop also reads the autopilot
 link, runs the core's timers, flushes what the link did not take at once, and reconnects
-the link with exponential backoff (0.5 s doubling to 5 s), telling the core when it dropped.
+the link with exponential backoff (:mod:`vehicles.agent.reconnect`: 0.5 s doubling to 5 s,
+and a log line for what it sees, not for every attempt), telling the core when it dropped.
 
 Under a flood (thousands of commands from invented sources) the outbox grows faster than
 it empties; the loop then publishes at most ``PUBLISH_BATCH`` of it per turn, between
@@ -70,9 +71,9 @@ from vehicles.agent.link import (
     open_transport,
     parse_endpoint,
 )
+from vehicles.agent.reconnect import Reconnect
 
 log = logging.getLogger(__name__)
-BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 5.0)
 PUBLISH_BATCH = 256  # outbox entries published per turn of the loop at most
 BACKLOG = 64  # outbox entries beyond which telemetry skips the queue
 CONTROL_TOPIC = "control"  # uav/<id>/data/vehicle/control: stop_agents notices
@@ -110,7 +111,10 @@ class VehicleAgent:
         self._unkeyed = mavsigning.UnkeyedWatch()
         self.codec = self._new_codec(config.system_id or 1)
         self._retry_at = 0.0
-        self._backoff = 0
+        self.reconnect = Reconnect(str(self.endpoint_spec))
+        # called once, on the loop thread, when the autopilot is first heard (the CLI's
+        # "ready" line: commands can run from then on)
+        self.on_ready: Callable[[], None] | None = None
         self.gcs = GcsPorts(config.gcs) if config.gcs else None  # the MAVLink router
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
         self.flight_log = FlightLog(self.log_path, config.log_max_bytes, config.log_keep)
@@ -305,27 +309,29 @@ class VehicleAgent:
         try:
             link = open_transport(self.endpoint_spec)
         except LinkError as exc:
-            delay = BACKOFF_S[min(self._backoff, len(BACKOFF_S) - 1)]
-            self._backoff += 1
-            self._retry_at = time.monotonic() + delay
-            if self._backoff == 1:
-                log.warning("%s; retrying with backoff", exc)
+            self._say(self.reconnect.refused(str(exc), time.monotonic()))
+            self._retry_at = self.reconnect.retry_at
             return
         with self.lock:
             self.link = link
             self._link_error = ""
-        self._backoff = 0
+        self.reconnect.opened(time.monotonic())
         self._retry_at = 0.0
         log.info("connected to the autopilot at %s", self.endpoint_spec)
 
+    @staticmethod
+    def _say(line: str | None) -> None:
+        if line:
+            log.warning("%s", line)
+
     def _drop_link(self, reason: str) -> None:
-        log.warning("autopilot link %s dropped: %s", self.endpoint_spec, reason)
+        self._say(self.reconnect.closed(reason, time.monotonic()))
         with self.lock:
             if self.link is not None:
                 self.link.close()
             self.link = None
             self._link_error = ""
-            self._retry_at = time.monotonic() + BACKOFF_S[0]
+            self._retry_at = self.reconnect.retry_at
             self._dispatch(self.core.handle_link_down(time.monotonic()))
 
     def _flush_link(self) -> None:
@@ -343,6 +349,8 @@ class VehicleAgent:
         except LinkClosedError as exc:
             self._link_error = self._link_error or str(exc)
             return
+        if data:
+            self._say(self.reconnect.heard(time.monotonic()))
         msgs = self.codec.parse(data)
         with self.lock:
             was_up = self.core.model.link_up
@@ -354,6 +362,11 @@ class VehicleAgent:
                 self._key_autopilot(self.mavsign, was_up, sysid)
             else:
                 self._unkeyed.check(self.codec)
+            ready = self.on_ready if self.core.model.link_up else None
+            if ready is not None:
+                self.on_ready = None
+        if ready is not None:
+            ready()
         if self.gcs is not None:
             self.gcs.router.agent_is(sysid or self.codec.src_system)
             self.gcs.from_autopilot(msgs)
