@@ -1,4 +1,8 @@
-"""`uav telemetry ID [--topic T] [--count N] [--json]`: print telemetry as it arrives."""
+"""`uav telemetry ID [--topic T] [--count N] [--json]`: print telemetry as it arrives.
+
+A vehicle that is not online (liveliness) is one line and exit 3 at once, naming those
+that are; ``--timeout`` without a sample is one line too.
+"""
 
 from __future__ import annotations
 
@@ -6,11 +10,12 @@ import argparse
 import json
 import queue
 import signal
+import sys
 from typing import Any
 
 import msgspec
 
-from fabric import keys, session
+from fabric import discovery, keys, session
 from fabric.client import Client
 from fabric.messages import Telemetry
 
@@ -53,6 +58,12 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: samples.put(None))
     with session.open_session(session.profile_from_args(args)) as zs:
+        if args.vehicle != keys.ALL:
+            try:
+                discovery.require_online(zs, args.vehicle)
+            except discovery.NotOnlineError as exc:
+                print(f"uav: error: {exc}", file=sys.stderr)
+                return 3
         client = Client(zs, "telemetry-viewer")
         client.subscribe_telemetry(args.vehicle, args.topic, lambda *s: samples.put(s))
         printed = 0
@@ -61,6 +72,10 @@ def run(args: argparse.Namespace) -> int:
                 item = samples.get(timeout=args.timeout or None)
             except queue.Empty:
                 client.close()
+                what = f"vehicle {args.vehicle}" if args.vehicle != keys.ALL else "any vehicle"
+                topic = "" if args.topic == keys.ALL else f" {args.topic}"
+                print(f"uav: error: no{topic} telemetry from {what} within {args.timeout:g} s",
+                      file=sys.stderr)  # fmt: skip
                 return 1
             if item is None:
                 break

@@ -47,6 +47,28 @@ _HANDLES = threading.Lock()  # guards every handle's acks and callbacks (rarely 
 MAX_CACHED_KEYS = 256
 
 
+class GuardedCallback:
+    """A user's callback run on zenoh's threads: an exception it raises stays here. The
+    first is logged with its context (where, which callback) and traceback; later ones
+    are only counted in ``errors``, so a broken callback does not log on every sample."""
+
+    def __init__(self, callback: Callable[..., object], where: str) -> None:
+        self.callback = callback
+        self.where = where
+        self.errors = 0
+        self.name = getattr(callback, "__qualname__", None) or repr(callback)
+
+    def __call__(self, *args: Any, at: str = "") -> None:
+        """Run the callback on ``args`` (``at``: the key of the sample it is given)."""
+        try:
+            self.callback(*args)
+        except Exception:  # user code: it must not unwind into zenoh's thread
+            self.errors += 1
+            if self.errors == 1:
+                log.exception("callback %s on %s raised; logged once, later errors are "
+                              "counted only", self.name, at or self.where)  # fmt: skip
+
+
 class CommandHandle:
     """One sent command; resolves to its terminal ack."""
 
@@ -90,11 +112,13 @@ class CommandHandle:
         return ack
 
     def add_done_callback(self, callback: Callable[[Ack], None]) -> None:
+        guarded = GuardedCallback(callback, f"the ack of {self.name} {self.id} from "
+                                            f"vehicle {self.vehicle}")  # fmt: skip
         with _HANDLES:
             if self._terminal is None:
-                self._callbacks.append(callback)
+                self._callbacks.append(guarded)
                 return
-        callback(self.wait(0))
+        guarded(self.wait(0))
 
     def _deliver(self, ack: Ack) -> None:
         with _HANDLES:
@@ -291,6 +315,7 @@ class Client:
     ) -> zenoh.Subscriber[None]:
         """Telemetry of one vehicle or ``'*'``, one topic or ``'*'``; decoded samples."""
         key = keys.telemetry(vehicle, topic)
+        user = GuardedCallback(callback, key)
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -300,7 +325,7 @@ class Client:
             except (DecodeError, InvalidKeyError, KeyError) as exc:
                 log.warning("dropping telemetry on %s: %s", sample.key_expr, exc)
                 return
-            callback(parsed.vehicle, parsed.name, value)
+            user(parsed.vehicle, parsed.name, value, at=str(sample.key_expr))
 
         sub = self.session.declare_subscriber(key, on_sample)
         self._subs.append(sub)

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import zenoh
 
 from fabric import keys
-from fabric.errors import InvalidKeyError
+from fabric.errors import FabricError, InvalidKeyError
 
 EMPTY_RETRIES = 5  # an empty liveliness answer that came at once is asked again
 EMPTY_RETRY_S = 0.05
@@ -73,6 +73,27 @@ def snapshot(
         for kind, name in names:
             found[kind].add(name)
     return sorted(found["vehicle"]), sorted(found["agent"])
+
+
+class NotOnlineError(FabricError):
+    """The vehicle named is not online (no liveliness token)."""
+
+
+def not_online(vehicle: str, online: list[str]) -> NotOnlineError:
+    """``vehicle 9 is not online (online: 1, 2)``."""
+    listed = ", ".join(online) or "none"
+    return NotOnlineError(f"vehicle {vehicle} is not online (online: {listed})")
+
+
+def require_online(session: zenoh.Session, vehicle: str, timeout_s: float = 1.0) -> list[str]:
+    """The vehicles online now, if ``vehicle`` is among them (``'*'``: any); else
+    :class:`NotOnlineError` naming those online."""
+    online = snapshot(session, timeout_s, agents=False)[0]
+    if vehicle == keys.ALL and not online:
+        raise NotOnlineError("no vehicle online")
+    if vehicle != keys.ALL and vehicle not in online:
+        raise not_online(vehicle, online)
+    return online
 
 
 def _query(session: zenoh.Session, selector: str, timeout_s: float) -> list[tuple[str, str]]:

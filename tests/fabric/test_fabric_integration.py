@@ -167,9 +167,9 @@ def test_uav_ls_and_send(router: str, responder: Proc) -> None:
     assert fleet.returncode == 0, fleet.stderr
     assert sorted(json.loads(x)["vehicle"] for x in fleet.stdout.splitlines()) == ["1", "2"]
 
-    timeout = run_uav("send", "9", "arm", "--timeout", "0.5", *conn)
-    assert timeout.returncode == 1
-    assert "timeout" in timeout.stderr
+    offline = run_uav("send", "9", "arm", "--timeout", "0.5", *conn)
+    assert offline.returncode == 3
+    assert offline.stderr == "uav: error: vehicle 9 is not online (online: 1, 2)\n"
 
     tele = run_uav("telemetry", "1", "--topic", "position", "--count", "2", "--json", *conn)
     assert tele.returncode == 0, tele.stderr
