@@ -331,6 +331,12 @@ class Client:
         self._subs.append(sub)
         return sub
 
+    def unsubscribe(self, sub: zenoh.Subscriber[None]) -> None:
+        """Undeclare a subscription :meth:`subscribe_telemetry` made (once; later: nothing)."""
+        if sub in self._subs:
+            self._subs.remove(sub)
+            sub.undeclare()
+
     def states(self, vehicle: str = keys.ALL, timeout_s: float = 2.0) -> dict[str, VehicleState]:
         """Query ``uav/<id>/state`` (``'*'`` for the fleet): state per vehicle that answered."""
         out: dict[str, VehicleState] = {}
