@@ -132,6 +132,15 @@ def agent_alive(agent: str = ALL) -> str:
     return f"{AGENTS_ROOT}/{agent_seg}/alive"
 
 
+def command_target(key: str) -> tuple[str, str]:
+    """(vehicle, command name) of a command key: ``uav/<id>/cmd/<name>``, or a fleet put's
+    ``uav/*/cmd/<name>`` (vehicle ``'*'``); :class:`InvalidKeyError` for any other key."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != ROOT or parts[2] != "cmd":
+        raise InvalidKeyError(f"not a command key: {key!r}")
+    return _vehicle(parts[1]), validate_name(parts[3], "command name")
+
+
 @dataclass(frozen=True, slots=True)
 class Key:
     """A parsed concrete key: ``kind`` plus whichever of the segments it has."""
