@@ -56,7 +56,7 @@ class GuardedCallback:
         self.callback = callback
         self.where = where
         self.errors = 0
-        self.name = getattr(callback, "__qualname__", None) or repr(callback)
+        self.name = getattr(callback, "__qualname__", None) or type(callback).__qualname__
 
     def __call__(self, *args: Any, at: str = "") -> None:
         """Run the callback on ``args`` (``at``: the key of the sample it is given)."""

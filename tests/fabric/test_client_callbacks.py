@@ -24,8 +24,18 @@ def zs() -> Iterator[zenoh.Session]:
         yield session
 
 
-def broken(_vehicle: str, _topic: str, _sample: Telemetry) -> None:
-    raise ValueError("a bug in the user's code")
+class Broken:
+    """A callback with a bug; it counts its calls (each raises)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.all_in = threading.Event()
+
+    def __call__(self, _vehicle: str, _topic: str, _sample: Telemetry) -> None:
+        self.calls += 1
+        if self.calls == SAMPLES:
+            self.all_in.set()
+        raise ValueError("a bug in the user's code")
 
 
 def test_a_raising_telemetry_callback_is_logged_once(
@@ -41,16 +51,18 @@ def test_a_raising_telemetry_callback_is_logged_once(
         if len(seen) == SAMPLES:
             done.set()
 
+    broken = Broken()
     client.subscribe_telemetry("1", "position", broken)
     client.subscribe_telemetry("*", "position", good)
     with caplog.at_level(logging.ERROR, logger="fabric.client"):
         for i in range(SAMPLES):
             zs.put(keys.telemetry("1", "position"), messages.encode(Position(alt_rel_m=i)))
         assert done.wait(10)
+        assert broken.all_in.wait(10)
     records = [r for r in caplog.records if r.name == "fabric.client"]
     assert len(records) == 1
     text = records[0].getMessage()
-    assert "callback broken on uav/1/telemetry/position raised; logged once" in text
+    assert "callback Broken on uav/1/telemetry/position raised; logged once" in text
     assert records[0].exc_info is not None
     assert seen == [float(i) for i in range(SAMPLES)]
     client.close()
