@@ -49,6 +49,7 @@ def test_latency_router_table() -> None:
     float(rows[0][8])  # the executed/floor ratio is a number
 
 
+@pytest.mark.slow
 def test_latency_peer_json_with_thesis_baseline_and_plot(tmp_path: Path) -> None:
     plot = tmp_path / "latency.png"
     out = run_bench("latency", "--agents", "2", "--messages", "3", "--mode", "peer",
@@ -79,6 +80,7 @@ def test_throughput_json() -> None:
     assert all(s == 6 for s in tel["streams"])  # 2 vehicles x 3 topics, every subscriber
 
 
+@pytest.mark.slow
 def test_soak_json() -> None:
     out = run_bench("soak", "--minutes", "0.05", "--sample-s", "1", "--warmup-s", "0.5",
                     "--json")  # fmt: skip
@@ -88,3 +90,16 @@ def test_soak_json() -> None:
     assert summary["rss_start_mib"] > 0
     assert summary["rss_end_mib"] > 0
     assert len(data["samples"]) >= 3
+
+
+def test_gcs_json() -> None:
+    out = run_bench("gcs", "--messages", "6", "--rounds", "1", "--json")
+    data = json.loads(out)
+    assert set(data["phases"]) == {"without", "with"}
+    for phase in data["phases"].values():
+        assert (phase["commands"], phase["lost"]) == (6, 0)
+        assert is_triple(phase["executed_ms"])
+        assert is_triple(phase["acked_ms"])
+    stream = data["stream"]
+    assert stream["gcs_msgs"] > 0  # the ground station got the vehicle's MAVLink
+    assert stream["puts"] > 0
