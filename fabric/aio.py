@@ -245,6 +245,7 @@ class Fleet(Commands[dict[str, Result]]):
         self._pending: dict[str, set[asyncio.Future[Ack]]] = {}
         self._missions: dict[str, list[dict[str, Any]]] = {}  # uploaded waypoints, by vehicle
         self.directory = discovery.Directory(zs, self._on_presence)
+        self.settle_s = 0.0  # a peer session's second look for a vehicle (connect sets it)
 
     def vehicle(self, vehicle: str) -> Vehicle:
         if vehicle not in self._vehicles:
@@ -272,7 +273,8 @@ class Fleet(Commands[dict[str, Result]]):
         self, name: str, args: dict[str, Any], ack_timeout_s: float | None
     ) -> dict[str, Result]:
         plain = validate(name, args)
-        online = await asyncio.to_thread(discovery.require_online, self.session, keys.ALL)
+        online = await asyncio.to_thread(discovery.require_online, self.session, keys.ALL,
+                                         settle_s=self.settle_s)  # fmt: skip
         handles = self.client.send_fleet(name, plain, vehicles=online).handles
         outcomes = await asyncio.gather(
             *(self._settle(v, h, plain, ack_timeout_s) for v, h in handles.items()),
@@ -297,7 +299,8 @@ class Fleet(Commands[dict[str, Result]]):
         """One command to ``vehicle``: its result, or the error of its terminal ack."""
         plain = validate(name, args)
         if vehicle not in self.directory.vehicles():
-            await asyncio.to_thread(discovery.require_online, self.session, vehicle)
+            await asyncio.to_thread(discovery.require_online, self.session, vehicle,
+                                    settle_s=self.settle_s)  # fmt: skip
         handle = self.client.send(vehicle, name, plain)
         return await self._settle(vehicle, handle, plain, ack_timeout_s)
 
@@ -378,6 +381,7 @@ async def connect(
     try:
         client = Client(zs, source, priority=priority, signer=signer)
         opened = Fleet(zs, client, asyncio.get_running_loop())
+        opened.settle_s = discovery.PEER_SETTLE_S if profile.mode == "peer" else 0.0
         yield opened
     finally:
         if opened is not None:

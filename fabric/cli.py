@@ -43,7 +43,9 @@ def version_line() -> str:
     return f"uav-fabric {of('uav-fabric')} ({deps}, Python {sys.version.split()[0]})"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole ``uav`` parser; with ``only``, a subcommand (or group) name, just that one
+    (when it exists): a command imports its own module, not every package's."""
     parser = argparse.ArgumentParser(
         prog="uav", description="uav-fabric: many UAVs and many vision agents over Eclipse Zenoh"
     )
@@ -51,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=version_line())
     sub = parser.add_subparsers(dest="command", required=True)
     found = {ep.name: ep.value for ep in entry_points(group="uav.commands")}
+    mine = {n: v for n, v in found.items() if only is not None and n.split(".", 1)[0] == only}
+    found = mine or found
     groups = _groups(sub, list(found))
     for name in sorted(found):
         module_name, _, attr = found[name].partition(":")
@@ -66,7 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    words = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(next((w for w in words if not w.startswith("-")), None))
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * args.verbose
     logging.basicConfig(level=max(level, logging.DEBUG), format=LOG_FORMAT, stream=sys.stderr)

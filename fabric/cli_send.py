@@ -118,9 +118,11 @@ def run(args: argparse.Namespace) -> int:
     name = messages.canonical_command(args.command)
     keys.validate_name(name, "command name")
     cmd_args = parse_args_list(args.args)
-    with session.open_session(session.profile_from_args(args)) as zs:
+    profile = session.profile_from_args(args)
+    settle = discovery.PEER_SETTLE_S if profile.mode == "peer" else 0.0
+    with session.open_session(profile) as zs:
         try:
-            online = discovery.require_online(zs, args.vehicle)
+            online = discovery.require_online(zs, args.vehicle, settle_s=settle)
         except discovery.NotOnlineError as exc:
             print(f"uav: error: {exc}", file=sys.stderr)
             return EXIT_OFFLINE

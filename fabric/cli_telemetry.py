@@ -57,10 +57,12 @@ def run(args: argparse.Namespace) -> int:
     samples: queue.SimpleQueue[tuple[str, str, Telemetry] | None] = queue.SimpleQueue()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: samples.put(None))
-    with session.open_session(session.profile_from_args(args)) as zs:
+    profile = session.profile_from_args(args)
+    with session.open_session(profile) as zs:
         if args.vehicle != keys.ALL:
             try:
-                discovery.require_online(zs, args.vehicle)
+                settle = discovery.PEER_SETTLE_S if profile.mode == "peer" else 0.0
+                discovery.require_online(zs, args.vehicle, settle_s=settle)
             except discovery.NotOnlineError as exc:
                 print(f"uav: error: {exc}", file=sys.stderr)
                 return 3

@@ -75,6 +75,9 @@ def snapshot(
     return sorted(found["vehicle"]), sorted(found["agent"])
 
 
+PEER_SETTLE_S = 0.5  # require_online's second look, for a peer session just opened
+
+
 class NotOnlineError(FabricError):
     """The vehicle named is not online (no liveliness token)."""
 
@@ -85,10 +88,19 @@ def not_online(vehicle: str, online: list[str]) -> NotOnlineError:
     return NotOnlineError(f"vehicle {vehicle} is not online (online: {listed})")
 
 
-def require_online(session: zenoh.Session, vehicle: str, timeout_s: float = 1.0) -> list[str]:
+def require_online(
+    session: zenoh.Session, vehicle: str, timeout_s: float = 1.0, settle_s: float = 0.0
+) -> list[str]:
     """The vehicles online now, if ``vehicle`` is among them (``'*'``: any); else
-    :class:`NotOnlineError` naming those online."""
+    :class:`NotOnlineError` naming those online. With ``settle_s``, a vehicle missing from
+    the first answer is looked for once more that much later: a peer session that has
+    just opened may still be finding the others (a router's client asks the router, which
+    knows every token)."""
     online = snapshot(session, timeout_s, agents=False)[0]
+    missing = not online if vehicle == keys.ALL else vehicle not in online
+    if missing and settle_s > 0:
+        _sleep(settle_s)
+        online = snapshot(session, timeout_s, agents=False)[0]
     if vehicle == keys.ALL and not online:
         raise NotOnlineError("no vehicle online")
     if vehicle != keys.ALL and vehicle not in online:

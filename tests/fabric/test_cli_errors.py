@@ -3,11 +3,13 @@ sessions (no Rust source places), and `uav --version`."""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import pytest
 from support import free_port, run_uav
 
+from fabric.cli import build_parser
 from fabric.errors import ConfigError
 from fabric.session import Profile, check_endpoint, make_config, zenoh_message
 
@@ -108,3 +110,14 @@ def test_a_session_that_cannot_connect_is_one_line() -> None:
 )
 def test_zenoh_errors_lose_their_rust_places(raw: str, clean: str) -> None:
     assert zenoh_message(RuntimeError(raw)) == clean
+
+
+def test_a_command_builds_only_its_own_parser() -> None:
+    def names(parser: argparse.ArgumentParser) -> set[str]:
+        (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        return set(sub.choices)
+
+    assert names(build_parser("send")) == {"send"}
+    assert names(build_parser("bench")) == {"bench"}
+    assert {"send", "top", "vehicle", "bench"} <= names(build_parser("nosuch"))
+    assert names(build_parser()) == names(build_parser("nosuch"))
