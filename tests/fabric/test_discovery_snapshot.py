@@ -79,3 +79,22 @@ def test_a_found_token_is_not_asked_again() -> None:
     s = _session([[keys.vehicle_alive("1"), keys.vehicle_alive("2")]], [[]])
     assert discovery.snapshot(s, 2.0)[0] == ["1", "2"]
     assert s.live.asked.count(keys.vehicle_alive()) == 1
+
+
+def test_a_vehicle_not_online_is_named_with_those_that_are() -> None:
+    s = _session([[keys.vehicle_alive("1"), keys.vehicle_alive("2")]], [[]])
+    assert discovery.require_online(s, "2") == ["1", "2"]
+    with pytest.raises(
+        discovery.NotOnlineError, match=r"^vehicle 9 is not online \(online: 1, 2\)$"
+    ):
+        discovery.require_online(s, "9")
+    with pytest.raises(discovery.NotOnlineError, match=r"^no vehicle online$"):
+        discovery.require_online(_session([[]], [[]]), keys.ALL)
+
+
+def test_a_peer_looks_once_more_for_a_vehicle_it_has_not_met_yet() -> None:
+    late = _session([[keys.vehicle_alive("1")], [keys.vehicle_alive("1"), keys.vehicle_alive("2")]],
+                    [[]])  # fmt: skip
+    assert discovery.require_online(late, "2", settle_s=0.5) == ["1", "2"]
+    with pytest.raises(discovery.NotOnlineError, match=r"\(online: 1\)$"):
+        discovery.require_online(_session([[keys.vehicle_alive("1")]], [[]]), "2")
