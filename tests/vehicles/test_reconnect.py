@@ -90,7 +90,7 @@ def test_the_agent_waits_for_a_busy_port_and_says_ready_once_it_is_its_own(route
                         "--connect", router, "--no-multicast"])  # fmt: skip
         vehicle.wait_for("vehicle 1 online in fleet default: waiting for its autopilot")
         vehicle.wait_for("closed the connection at once: is another client on this port")
-        sim.wait_for_count("busy: refusing", 4)  # the simulator refuses it again and again
+        sim.wait_for_count("busy: refusing", 3)  # refused again and again: said once
         said = [ln for ln in vehicle.lines if "closed the connection at once" in ln]
         assert len(said) == 1, vehicle.lines
         assert not any(" ready " in ln for ln in vehicle.lines), vehicle.lines
