@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import queue
 import sys
 import time
@@ -186,8 +187,8 @@ class Reporter:
     def show(self, lines: list[str], now: float) -> None:
         if self.live:
             text = " | ".join(lines)
-            if text:
-                self.stream.write("\r\x1b[K" + text[:200])
+            if text:  # within the width: a wrapped line could not be redrawn in place
+                self.stream.write("\r\x1b[K" + text[: self._width() - 1])
                 self.stream.flush()
                 self._drawn = True
             return
@@ -200,6 +201,12 @@ class Reporter:
 
     def close(self) -> None:
         self._clear()
+
+    def _width(self) -> int:
+        try:
+            return os.get_terminal_size(self.stream.fileno()).columns
+        except (OSError, ValueError):  # not a terminal after all (a test's stream)
+            return 200
 
     def _clear(self) -> None:
         if self._drawn:
