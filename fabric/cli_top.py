@@ -12,6 +12,7 @@ under a lock and return, the main thread draws with curses.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import curses
 import os
 import sys
@@ -186,5 +187,6 @@ def _screen(stdscr: Any, feed: Feed, column: int, reverse: bool, title: str) -> 
         lines[0] = (lines[0] + keys_help)[: max(width - 1, 10)]
         stdscr.erase()
         for y, line in enumerate(lines[: max(height - 1, 1)]):
-            stdscr.addstr(y, 0, line)
+            with contextlib.suppress(curses.error):  # a terminal too small to hold it
+                stdscr.addstr(y, 0, line[: max(width - 1, 0)])
         stdscr.refresh()
