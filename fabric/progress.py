@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from fabric.messages import Ack, Home, Position, Status, Telemetry
+from fabric.messages import Ack, Home, Position, Status, Telemetry, printable
 from fabric.timeouts import ground_distance_m
 
 MOTION = frozenset(
@@ -67,7 +67,7 @@ class Progress:
             self._fix_body_target()
         if ack.terminal:
             return None  # the caller prints the terminal ack its own way
-        detail = f": {ack.detail}" if ack.detail else ""
+        detail = f": {printable(ack.detail, 200)}" if ack.detail else ""
         return f"{self.vehicle}: {ack.status} {self.name} {ack.id}{detail}"
 
     def on_telemetry(self, topic: str, sample: Telemetry) -> None:
@@ -77,7 +77,7 @@ class Progress:
         elif isinstance(sample, Home) and sample.valid:
             self.home = sample
         elif isinstance(sample, Status):
-            self.mode = sample.mode
+            self.mode = printable(sample.mode, 16)
 
     def _fix_body_target(self) -> None:
         body = self.name == "move_by" or (

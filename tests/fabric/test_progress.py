@@ -160,3 +160,14 @@ def test_an_rtl_estimate_grows_with_distance_and_above_rtl_alt_with_height(
     assert timeouts.rtl_s(alt, away) >= away / 10.0
     high = alt + timeouts.ARDUCOPTER["RTL_ALT_M"]
     assert timeouts.rtl_s(high, away) < timeouts.rtl_s(high + 1, away)
+
+
+def test_network_text_in_a_progress_line_cannot_drive_the_terminal() -> None:
+    p = Progress("1", "land")
+    said = p.on_ack(_ack("queued", "behind\x1b[2J 2 others\n"))
+    p.on_telemetry("status", Status(mode="LAND\x1b]0;x\x07"))
+    p.on_ack(_ack("executing"))
+    p.on_telemetry("position", _at(3.0))
+    assert said is not None
+    assert "\x1b" not in said + (p.line() or "")
+    assert "\n" not in said
