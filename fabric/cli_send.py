@@ -110,7 +110,9 @@ def _line(vehicle: str, ack: Outcome, as_json: bool, timeout: float) -> str:
     if ack is None:
         return f"{vehicle}: timeout: no terminal ack within {timeout:g} s"
     result = f" {json.dumps(ack.result)}" if ack.result else ""
-    return f"{vehicle}: {ack.status} {ack.command} {ack.id}: {ack.detail or '-'}{result}"
+    said = messages.printable(ack.detail, 400) if ack.detail else "-"
+    command, cid = messages.printable(ack.command, 64), messages.printable(ack.id, 64)
+    return f"{vehicle}: {ack.status} {command} {cid}: {said}{result}"
 
 
 def run(args: argparse.Namespace) -> int:
