@@ -108,3 +108,20 @@ class Gcs:
 
     def close(self) -> None:
         self.conn.close()
+
+
+def fly_beside_fabric_commands(gcs: Gcs, client: Any, note: str) -> None:
+    """The ground station takes off (GUIDED) while fabric commands run on the same vehicle;
+    its mode change then takes over from an agent's running command, which fails saying
+    so; it lands. ``client``: a ``fabric.client.Client`` on the vehicle's fleet."""
+    gcs.fly(1, 5.0)
+    assert client.send("1", "get_position").wait(10).status == "done"
+    assert client.send("1", "log", {"record": {"note": note}}).wait(10).status == "done"
+    # an agent's command running: the ground station's mode change takes over
+    moving = client.send("1", "set_position", {"north_m": 300.0, "down_m": -5.0})
+    gcs.until(lambda m: m is not None and m.get_type() == "GLOBAL_POSITION_INT"
+              and m.vx > 100, 20, "the agent's command moving it north")  # fmt: skip
+    gcs.mode(1, CopterMode.LOITER)
+    ack = moving.wait(10)
+    assert (ack.status, ack.detail) == ("failed", "a ground station changed the mode to LOITER")
+    gcs.land(1)

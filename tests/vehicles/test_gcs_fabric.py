@@ -11,9 +11,8 @@ from support import UAV, Proc, free_port, run_uav
 
 from fabric.client import Client
 from fabric.session import open_session
-from tests.vehicles.gcs_client import Gcs
+from tests.vehicles.gcs_client import Gcs, fly_beside_fabric_commands
 from tests.vehicles.test_agent_integration import profile, start_sim, wait_status
-from vehicles.mavlink import CopterMode
 from vehicles.sim.paramtable import PARAMS
 
 pytestmark = pytest.mark.integration
@@ -61,20 +60,7 @@ def test_a_ground_station_through_uav_gcs_flies_beside_fabric_commands(
             gcs.until(lambda _m: 1 in gcs.systems, 20, "the autopilot's heartbeat")
             params = gcs.load_params(1)
             assert set(params) == {name for name, _, _ in PARAMS}
-            gcs.fly(1, 5.0)
-            assert client.send("1", "get_position").wait(10).status == "done"
-            log = client.send("1", "log", {"record": {"note": "GCS over the fabric"}})
-            assert log.wait(10).status == "done"
-            # an agent's command running: the ground station's mode change takes over
-            moving = client.send("1", "set_position", {"north_m": 300.0, "down_m": -5.0})
-            gcs.until(lambda m: m is not None and m.get_type() == "GLOBAL_POSITION_INT"
-                      and m.vx > 100, 20, "the agent's command moving it north")  # fmt: skip
-            gcs.mode(1, CopterMode.LOITER)
-            ack = moving.wait(10)
-            assert (ack.status, ack.detail) == (
-                "failed", "a ground station changed the mode to LOITER"
-            )  # fmt: skip
-            gcs.land(1)
+            fly_beside_fabric_commands(gcs, client, "GCS over the fabric")
         assert gcs.duplicates == 0
     finally:
         gcs.close()

@@ -10,7 +10,7 @@ from support import UAV, Proc, free_port
 
 from fabric.client import Client
 from fabric.session import open_session
-from tests.vehicles.gcs_client import Gcs
+from tests.vehicles.gcs_client import Gcs, fly_beside_fabric_commands
 from tests.vehicles.test_agent_integration import profile, start_sim, wait_status
 from vehicles.mavlink import CopterMode
 
@@ -52,22 +52,7 @@ def test_a_ground_station_through_the_agent_flies_beside_fabric_commands(
             client = Client(zs, "agent")
             wait_status(client, "1", lambda s: s.link == "ok", 30)
             gcs.until(lambda _m: 1 in gcs.systems, 20, "the autopilot's heartbeat")
-            gcs.fly(1, 5.0)
-            assert client.send("1", "get_position").wait(10).status == "done"
-            assert (
-                client.send("1", "log", {"record": {"note": "GCS flying"}}).wait(10).status
-                == "done"
-            )
-            # an agent's command running: the ground station's mode change takes over
-            moving = client.send("1", "set_position", {"north_m": 300.0, "down_m": -5.0})
-            gcs.until(lambda m: m is not None and m.get_type() == "GLOBAL_POSITION_INT"
-                      and m.vx > 100, 20, "the agent's command moving it north")  # fmt: skip
-            gcs.mode(1, CopterMode.LOITER)
-            ack = moving.wait(10)
-            assert (ack.status, ack.detail) == (
-                "failed", "a ground station changed the mode to LOITER"
-            )  # fmt: skip
-            gcs.land(1)
+            fly_beside_fabric_commands(gcs, client, "GCS flying")
         assert gcs.duplicates == 0
     finally:
         gcs.close()
