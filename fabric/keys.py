@@ -161,3 +161,12 @@ def parse(key: str) -> Key:
         agent = validate_id(rest[0], "agent name")
         return Key("data", vehicle, validate_name(rest[1], "topic"), agent)
     raise InvalidKeyError(f"not a fabric key: {key!r}")
+
+
+def parse_sample(key: str) -> Key:
+    """Parse the key a sample was put on: a concrete key of the table, or a fleet command
+    ``uav/*/cmd/<name>`` (its ``vehicle`` is ``*``); raise :class:`InvalidKeyError`."""
+    parts = str(key).split("/")
+    if len(parts) == 4 and parts[0] == ROOT and parts[1] == ALL and parts[2] == "cmd":
+        return Key("cmd", ALL, validate_name(parts[3], "cmd segment"))
+    return parse(key)
