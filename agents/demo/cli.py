@@ -6,7 +6,8 @@ real ArduPilot SITL copters and their agents, and a ``uav camera`` per vehicle);
 agent and an NDVI agent per vehicle — all real processes on loopback. It shows progress
 while they fly, then writes
 ``DIR/summary.json``, ``DIR/flight.png`` and ``DIR/ndvi.png`` and exits 0 only when every
-vehicle completed its field and landed at home.
+vehicle completed its field and landed at home. ``uav record`` writes the fabric's traffic
+to ``DIR/flight.mcap`` all along (for Foxglove, and ``uav replay``).
 """
 
 from __future__ import annotations
@@ -45,6 +46,12 @@ def add_parser(sub: Any) -> None:
         "uav camera rendering each field from the vehicle's telemetry",
     )
     parser.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        help="fly on this router's fabric (e.g. tcp/127.0.0.1:7447, to watch the flight live "
+        "with uav foxglove) instead of a router of the demo's own on a free port",
+    )
+    parser.add_argument(
         "--sitl-binary",
         default=os.environ.get("UAV_SITL_BINARY"),
         help="the SITL arducopter of --autopilot sitl (env UAV_SITL_BINARY)",
@@ -60,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         raise FabricError("--autopilot sitl needs --sitl-binary PATH (or UAV_SITL_BINARY)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    demo = DemoRun(args, out, f"tcp/127.0.0.1:{free_port()}")
+    demo = DemoRun(args, out, args.connect or f"tcp/127.0.0.1:{free_port()}")
     try:
         ok = demo.run()
     finally:

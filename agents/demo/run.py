@@ -24,6 +24,7 @@ from fabric.session import Profile, open_session
 
 UAV = [sys.executable, "-m", "fabric.cli"]
 PROGRESS_EVERY_S = 3.0
+RECORDING = "flight.mcap"
 
 
 class Proc:
@@ -109,7 +110,12 @@ class DemoRun:
         return proc
 
     def start(self) -> None:
-        self.router = Router(Profile(mode="router", listen=(self.ep,), multicast=False))
+        if not getattr(self.args, "connect", None):
+            self.router = Router(Profile(mode="router", listen=(self.ep,), multicast=False))
+        # first in, last out: every sample of the run is in the recording
+        self._uav("record", "record", "--out", str(self.out / RECORDING), "--force").wait_line(
+            "^recording to", 60
+        )
         if getattr(self.args, "autopilot", "sim") == "sitl":
             self._start_sitl()
         else:

@@ -13,6 +13,7 @@ import msgspec
 import pytest
 import sitl_standin
 from support import UAV, Proc, run_uav
+from traffic import Traffic, assert_holds, read_recording
 
 from fabric import keys, messages
 from fabric.messages import NdviReading
@@ -22,11 +23,20 @@ from vehicles.sim.fieldmodel import default_field
 pytestmark = pytest.mark.integration
 
 
-def test_demo_two_vehicles_meets_the_targets(tmp_path: Path) -> None:
+def test_demo_two_vehicles_meets_the_targets(router: str, tmp_path: Path) -> None:
+    """On a router of the test's, so that an independent subscriber counts what the fabric
+    carried in the run; the demo's recording must hold exactly that."""
     out = tmp_path / "demo"
-    result = run_uav("demo", "--vehicles", "2", "--speedup", "4", "--out", str(out),
-                     timeout_s=600)  # fmt: skip
+    with open_session(Profile(mode="client", connect=(router,), multicast=False)) as zs:
+        traffic = Traffic(zs)
+        result = run_uav("demo", "--vehicles", "2", "--speedup", "4", "--out", str(out),
+                         "--connect", router, timeout_s=600)  # fmt: skip
+        traffic.close()
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    published = traffic.counts()
+    assert {"uav/1/telemetry/position", "uav/2/data/ndvi/reading"} <= published.keys()
+    assert {key.split("/")[2] for key in published} == {"telemetry", "cmd", "ack", "data"}
+    assert_holds(read_recording(out / "flight.mcap"), published)
     summary = json.loads((out / "summary.json").read_text())
     assert [v["id"] for v in summary["vehicles"]] == ["1", "2"]
     for v in summary["vehicles"]:
