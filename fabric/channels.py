@@ -252,7 +252,7 @@ class Translator:
         try:
             out += self._decoded(keys.parse_sample(sample.key), sample)
         except (DecodeError, InvalidKeyError, signing.SignatureError, msgspec.MsgspecError,
-                TypeError, ValueError):  # fmt: skip
+                RecursionError, TypeError, ValueError):  # fmt: skip
             self.undecodable[sample.key] += 1
         return out
 
@@ -279,8 +279,10 @@ class Translator:
 
     def _product(self, topic: str, sample: Sample) -> ChannelMessage:
         """A product of a type this module does not know, as the JSON of its payload."""
-        value = msgspec.json.decode(sample.payload) if messages.sniff(sample.payload) == "json" \
-            else msgspec.msgpack.decode(sample.payload)  # fmt: skip
+        if messages.sniff(sample.payload) == "json":
+            value = msgspec.json.decode(sample.payload)
+        else:
+            value = msgspec.msgpack.decode(sample.payload)
         data = msgspec.json.encode(value if isinstance(value, dict) else {"value": value})
         channel = self.channel(topic, GENERIC_PRODUCT, None, sample.key)
         return ChannelMessage(channel, data, sample.log_ns)

@@ -16,6 +16,7 @@ from fabric import keys, session
 from fabric.errors import FabricError
 
 PROGRESS_EVERY_S = 10.0
+FLUSH_EVERY_S = 5.0  # a recorder killed loses at most this much
 
 
 def vehicle_list(text: str) -> tuple[str, ...]:
@@ -87,9 +88,12 @@ def run_record(args: argparse.Namespace) -> int:
             timer = threading.Timer(args.duration, stop.set)
             timer.daemon = True
             timer.start()
-        last = [started]
+        last = [started, started]
 
         def tick() -> None:
+            if time.monotonic() - last[1] >= FLUSH_EVERY_S:
+                last[1] = time.monotonic()
+                sink.flush()
             if time.monotonic() - last[0] >= PROGRESS_EVERY_S:
                 last[0] = time.monotonic()
                 print(f"recorded {sink.messages} messages on {sink.channel_count} channels, "

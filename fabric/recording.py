@@ -13,10 +13,11 @@ from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.summary import Summary
 from mcap.writer import CompressionType, Writer
 
 from fabric import channels
@@ -67,9 +68,20 @@ class McapSink:
     def write(self, message: ChannelMessage) -> None:
         channel_id = self._channel_id(message.channel)
         seq = self._sequence[channel_id] = self._sequence.get(channel_id, 0) + 1
-        # publish time: the same zenoh timestamp (MCAP: the log time when no other is known)
-        self._writer.add_message(channel_id, message.log_ns, message.data, message.log_ns, seq)
+        try:
+            # publish time: the same zenoh timestamp (MCAP: the log time when none other)
+            self._writer.add_message(channel_id, message.log_ns, message.data, message.log_ns,
+                                     seq)  # fmt: skip
+        except OSError as exc:  # a full disk: one line, not a traceback
+            raise RecordingError(f"cannot write {self.path}: {exc.strerror}") from None
         self.messages += 1
+
+    def flush(self) -> None:
+        """Write out what is buffered (a chunk): a recording cut short after this keeps it."""
+        try:
+            self._writer.flush()  # type: ignore[no-untyped-call]
+        except OSError as exc:
+            raise RecordingError(f"cannot write {self.path}: {exc.strerror}") from None
 
     def size_bytes(self) -> int:
         return self._file.tell()
@@ -80,9 +92,12 @@ class McapSink:
 
     def finish(self, metadata: dict[str, str]) -> None:
         """Write the metadata, indexes and summary, and close the file."""
-        self._writer.add_metadata(METADATA_NAME, metadata)
-        self._writer.finish()  # type: ignore[no-untyped-call]
-        self._file.close()
+        try:
+            self._writer.add_metadata(METADATA_NAME, metadata)
+            self._writer.finish()  # type: ignore[no-untyped-call]
+            self._file.close()
+        except OSError as exc:
+            raise RecordingError(f"cannot write {self.path}: {exc.strerror}") from None
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,25 +111,49 @@ class Recorded:
 
 
 def read_samples(path: Path) -> Iterator[Recorded]:
-    """The raw samples of the recording at ``path``, in log-time order."""
+    """The raw samples of the recording at ``path``, in log-time order. A recording cut
+    short (its recorder killed) has no summary: it is read from the start, in the order it
+    was written, up to where it was cut."""
     try:
         with path.open("rb") as file:
-            reader = make_reader(file)
-            summary = reader.get_summary()
-            topics = None
-            if summary is not None:
+            summary = _summary(file)
+            if summary is None:
+                # in the order recorded: sorting would need the whole file, and it is cut
+                written = NonSeekingReader(file).iter_messages(log_time_order=False)
+                found = _messages(written, cut_ok=True)
+            else:
                 topics = [c.topic for c in summary.channels.values()
                           if _is_raw(summary.schemas.get(c.schema_id))]  # fmt: skip
-            for schema, channel, message in reader.iter_messages(topics=topics):
-                if not _is_raw(schema):
-                    continue
-                raw = channels.decode_raw(message.data)
-                key = channels.raw_key(channel.topic, dict(channel.metadata))
-                yield Recorded(message.log_time, key, raw.payload, raw.attachment)
+                found = _messages(make_reader(file).iter_messages(topics=topics), cut_ok=False)
+            for schema, channel, message in found:
+                if _is_raw(schema):
+                    raw = channels.decode_raw(message.data)
+                    key = channels.raw_key(channel.topic, dict(channel.metadata))
+                    yield Recorded(message.log_time, key, raw.payload, raw.attachment)
     except OSError as exc:
         raise RecordingError(f"cannot read {path}: {exc.strerror}") from None
     except (McapError, DecodeError, ValueError) as exc:
         raise RecordingError(f"{path} is not a readable uav-fabric recording: {exc}") from None
+
+
+def _summary(file: IO[bytes]) -> Summary | None:
+    """The summary of a finished recording; None for one cut short (or an empty one)."""
+    try:
+        return make_reader(file).get_summary()
+    except McapError:
+        file.seek(0)
+        make_reader(file).get_header()  # not even a start: not an MCAP file
+        return None
+    finally:
+        file.seek(0)
+
+
+def _messages(found: Iterator[Any], *, cut_ok: bool) -> Iterator[Any]:
+    try:
+        yield from found
+    except McapError:  # where a recording cut short ends
+        if not cut_ok:
+            raise
 
 
 def recorded_keys(path: Path) -> Counter[str]:
@@ -122,7 +161,7 @@ def recorded_keys(path: Path) -> Counter[str]:
     pass over its samples when it has none, as a recording cut short)."""
     try:
         with path.open("rb") as file:
-            summary = make_reader(file).get_summary()
+            summary = _summary(file)
     except OSError as exc:
         raise RecordingError(f"cannot read {path}: {exc.strerror}") from None
     except (McapError, ValueError) as exc:

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from fabric.cli_record import camera_list
 from fabric.errors import FabricError
 
 DEFAULT_TIMEOUT_S = 900.0
@@ -50,6 +51,16 @@ def add_parser(sub: Any) -> None:
         metavar="ENDPOINT",
         help="fly on this router's fabric (e.g. tcp/127.0.0.1:7447, to watch the flight live "
         "with uav foxglove) instead of a router of the demo's own on a free port",
+    )
+    parser.add_argument(
+        "--record-cameras",
+        type=camera_list,
+        nargs="?",
+        const=("nir",),
+        default=None,
+        metavar="NAME,...",
+        help="record these cameras' frames in flight.mcap too (default without a list: nir, "
+        "what the NDVI agents read; frames make the file about 100 times larger)",
     )
     parser.add_argument(
         "--sitl-binary",

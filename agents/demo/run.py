@@ -113,9 +113,10 @@ class DemoRun:
         if not getattr(self.args, "connect", None):
             self.router = Router(Profile(mode="router", listen=(self.ep,), multicast=False))
         # first in, last out: every sample of the run is in the recording
-        self._uav("record", "record", "--out", str(self.out / RECORDING), "--force").wait_line(
-            "^recording to", 60
-        )
+        cams = getattr(self.args, "record_cameras", None)
+        frames = ["--cameras", ",".join(cams)] if cams else []
+        self._uav("record", "record", "--out", str(self.out / RECORDING), "--force",
+                  *frames).wait_line("^recording to", 60)  # fmt: skip
         if getattr(self.args, "autopilot", "sim") == "sitl":
             self._start_sitl()
         else:

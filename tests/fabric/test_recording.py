@@ -7,6 +7,7 @@ import itertools
 import json
 import sqlite3
 import struct
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from fabric import discovery, keys, messages
 from fabric.channels import Sample, Translator
 from fabric.client import Client
 from fabric.messages import Command, Position
-from fabric.recording import McapSink
+from fabric.recording import McapSink, read_samples, recorded_keys
 from fabric.session import Profile, open_session
 
 pytestmark = pytest.mark.integration
@@ -136,6 +137,21 @@ def write_recording(path: Path) -> list[Sample]:
             sink.write(m)
     sink.finish({"samples": str(len(samples))})
     return samples
+
+
+def test_a_recording_cut_short_reads_up_to_its_last_flush(tmp_path: Path) -> None:
+    path = tmp_path / "cut.mcap"
+    sink, translator = McapSink(path), Translator()
+    kept = [Sample(f"uav/1/data/x/n{i}", messages.encode({"i": i}), None, 10**18 + i)
+            for i in range(30)]  # fmt: skip
+    for i, s in enumerate(kept + kept[:5]):
+        for m in translator.translate(s):
+            sink.write(m)
+        if i == len(kept) - 1:
+            sink.flush()  # what uav record does every few seconds
+    sink._file.close()  # killed: never finished, its last chunk never written
+    assert recorded_keys(path) == Counter(s.key for s in kept)
+    assert [(r.key, r.payload) for r in read_samples(path)] == [(s.key, s.payload) for s in kept]
 
 
 def test_replay_puts_back_the_recorded_bytes_but_no_command(router: str, tmp_path: Path) -> None:
