@@ -126,7 +126,12 @@ def notes(tap: Any, translator: Any) -> str:
 
 def add_replay_parser(sub: Any) -> None:
     parser: argparse.ArgumentParser = sub.add_parser(
-        "replay", help="put a recording back on the fabric (telemetry, cameras, products)"
+        "replay",
+        help="put a recording back on the fabric (telemetry, cameras, products)",
+        description="Put a recording's samples back on the fabric, byte for byte, at the "
+        "recorded pace. It refuses to start while a vehicle it would replay is online in its "
+        "fleet (agents would mix the recorded flight with the live one): replay into "
+        "another --fleet.",
     )
     parser.add_argument("recording", metavar="FLIGHT.mcap")
     parser.add_argument("--speed", type=float, default=1.0, help="x recorded pace (default 1)")
@@ -136,7 +141,7 @@ def add_replay_parser(sub: Any) -> None:
     parser.add_argument(
         "--commands", action="store_true",
         help="replay the recorded commands too (never by default: a replay must not move an "
-        "aircraft; refused anyway while a replayed vehicle is online in the fleet)",
+        "aircraft)",
     )  # fmt: skip
     parser.add_argument("--no-products", action="store_true",
                         help="leave out the agents' products (uav/<id>/data/...)")  # fmt: skip

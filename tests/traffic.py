@@ -94,17 +94,26 @@ def _b64(text: str) -> bytes:
     return base64.b64decode(text, validate=True)
 
 
-def assert_holds(rec: Recording, published: Counter[str]) -> None:
+def assert_holds(rec: Recording, published: Counter[str], lossy: str = "/camera/") -> None:
     """The recording holds every sample the fabric carried, per key, each with its decoded
-    channel; every channel has a JSON Schema; positions read as foxglove.LocationFix."""
+    channel; every channel has a JSON Schema; positions read as foxglove.LocationFix.
+
+    Camera frames (keys with ``lossy``) are put with zenoh's congestion control DROP (a late
+    frame is worth nothing): on a loaded machine a router may drop one for one subscriber
+    and not another, so the recorder's frames and an independent subscriber's may differ
+    by a few."""
     for topic, (name, encoding, data) in rec.schema_of.items():
         assert encoding == "jsonschema", topic
         assert json.loads(data)["type"] == "object", (topic, name)
     raw = Counter({t.removeprefix("/zenoh/"): n for t, n in rec.topics.items()
                    if t.startswith("/zenoh/")})  # fmt: skip
-    assert raw == published
+    assert raw.keys() == published.keys()
     for key, n in published.items():
-        assert rec.topics["/" + key] == n, key  # every one decoded, too
+        assert rec.topics["/" + key] == raw[key], key  # every one decoded, too
+        if lossy in key:
+            assert abs(raw[key] - n) <= max(2, n // 20), (key, raw[key], n)
+        else:
+            assert raw[key] == n, (key, raw[key], n)
     assert rec.metadata["undecodable"] == "0"
     assert rec.metadata["dropped"] == "0"
     assert rec.metadata["without_zenoh_timestamp"] == "0"
@@ -116,6 +125,14 @@ def assert_holds(rec: Recording, published: Counter[str]) -> None:
                      for m in rec.messages["/" + location]]  # fmt: skip
             assert len(fixes) == n
             assert all(-90 <= f.latitude <= 90 and f.latitude != 0 for f in fixes)
+
+
+def by_key(samples: list[tuple[str, bytes, bytes | None]]) -> dict[str, list[Any]]:
+    """(payload, attachment) of each sample, per key, in order."""
+    out: dict[str, list[Any]] = {}
+    for key, payload, attachment in samples:
+        out.setdefault(key, []).append((payload, attachment))
+    return out
 
 
 def raw_of(rec: Recording, exclude: tuple[str, ...] = ()) -> dict[str, list[Any]]:

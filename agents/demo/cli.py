@@ -47,7 +47,7 @@ def add_parser(sub: Any) -> None:
         "uav camera rendering each field from the vehicle's telemetry",
     )
     parser.add_argument(
-        "--connect",
+        "--router",
         metavar="ENDPOINT",
         help="fly on this router's fabric (e.g. tcp/127.0.0.1:7447, to watch the flight live "
         "with uav foxglove) instead of a router of the demo's own on a free port",
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         raise FabricError("--autopilot sitl needs --sitl-binary PATH (or UAV_SITL_BINARY)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    demo = DemoRun(args, out, args.connect or f"tcp/127.0.0.1:{free_port()}")
+    demo = DemoRun(args, out, args.router or f"tcp/127.0.0.1:{free_port()}")
     try:
         ok = demo.run()
     finally:

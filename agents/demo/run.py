@@ -110,7 +110,7 @@ class DemoRun:
         return proc
 
     def start(self) -> None:
-        if not getattr(self.args, "connect", None):
+        if not getattr(self.args, "router", None):
             self.router = Router(Profile(mode="router", listen=(self.ep,), multicast=False))
         # first in, last out: every sample of the run is in the recording
         cams = getattr(self.args, "record_cameras", None)

@@ -30,7 +30,7 @@ def test_demo_two_vehicles_meets_the_targets(router: str, tmp_path: Path) -> Non
     with open_session(Profile(mode="client", connect=(router,), multicast=False)) as zs:
         traffic = Traffic(zs)
         result = run_uav("demo", "--vehicles", "2", "--speedup", "4", "--out", str(out),
-                         "--connect", router, timeout_s=600)  # fmt: skip
+                         "--router", router, timeout_s=600)  # fmt: skip
         traffic.close()
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     published = traffic.counts()

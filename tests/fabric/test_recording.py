@@ -14,12 +14,12 @@ from pathlib import Path
 import pytest
 import websockets
 from support import UAV, Proc, run_uav
-from traffic import Traffic, assert_holds, raw_of, read_recording
+from traffic import Traffic, assert_holds, by_key, raw_of, read_recording
 
 from fabric import discovery, keys, messages
 from fabric.channels import Sample, Translator
 from fabric.client import Client
-from fabric.messages import Command, Position
+from fabric.messages import CameraFrame, Command, Position
 from fabric.recording import McapSink, read_samples, recorded_keys
 from fabric.session import Profile, open_session
 
@@ -87,23 +87,22 @@ def test_record_holds_what_a_small_fleet_published(field: Field, tmp_path: Path)
         traffic.close()
     assert recorder.popen.returncode == 0
     published = traffic.counts()
-    assert recorder.wait_for(r"^recorded (\d+) samples").group(1) == str(published.total())
     assert {"uav/1/telemetry/position", "uav/1/camera/nir", "uav/1/cmd/get_position",
             "uav/1/ack/tester", "uav/1/data/tester/note"} <= published.keys()  # fmt: skip
     rec = read_recording(out)
     assert_holds(rec, published)
+    assert recorder.wait_for(r"^recorded (\d+) samples").group(1) == str(len(rec.raw))
     assert rec.schema_of["/uav/1/camera/nir/image"][0] == "foxglove.RawImage"
     assert rec.schema_of["/uav/1/pose"][0] == "foxglove.PoseInFrame"
     presence = [json.loads(m) for m in rec.messages["/fabric/presence"]]
     assert {"kind": "vehicle", "name": "1", "online": True} in presence
-    assert raw_of(rec) == by_key(traffic.samples)  # byte for byte, in order
-
-
-def by_key(samples: list[tuple[str, bytes, bytes | None]]) -> dict[str, list[object]]:
-    out: dict[str, list[object]] = {}
-    for key, payload, attachment in samples:
-        out.setdefault(key, []).append((payload, attachment))
-    return out
+    recorded, seen = raw_of(rec), by_key(traffic.samples)
+    frames = "uav/1/camera/nir"
+    assert {k: v for k, v in recorded.items() if k != frames} == {
+        k: v for k, v in seen.items() if k != frames
+    }  # byte for byte, in order
+    both = set(recorded[frames]) & set(seen[frames])  # frames: see assert_holds
+    assert len(both) >= len(seen[frames]) - max(2, len(seen[frames]) // 20)
 
 
 def test_record_refuses_to_overwrite_and_replay_a_file_that_is_not_one(tmp_path: Path) -> None:
@@ -267,13 +266,17 @@ def test_replay_feeds_an_ndvi_agent_the_same_readings(field: Field, tmp_path: Pa
     put = by_key([s for s in traffic.samples if "/data/" not in s[0]])  # not the agent's own
     assert put == raw_of(rec, ("cmd", "ack", "data"))  # byte for byte, in order
     live, replayed = readings(live_db), readings(replay_db)
-    assert live.keys() <= replayed.keys()  # every frame the live agent read
+    frames = {messages.decode(p, CameraFrame).time_boot_s
+              for p, _ in raw_of(rec)["uav/1/camera/nir"]}  # fmt: skip
+    recorded = {f: r for f, r in live.items() if f in frames}  # less a frame dropped (DROP)
+    assert len(recorded) >= len(live) - max(2, len(live) // 20)
+    assert recorded.keys() <= replayed.keys()  # every recorded frame the live agent read
     # The geotag is interpolated from the positions in when the agent read the frame (the
     # next one may not be in yet, live or replayed): it may differ by one position step.
     track = [json.loads(m) for m in rec.messages["/uav/1/telemetry/position"]]
     step = [max(abs(b[f] - a[f]) for a, b in itertools.pairwise(track)) + 1e-9
             for f in ("lat_deg", "lon_deg", "alt_rel_m")]  # fmt: skip
-    for frame, reading in live.items():
+    for frame, reading in recorded.items():
         again = replayed[frame]
         assert again[:5] == reading[:5]  # the index values of the very same pixels
         if reading[5] == reading[6] == 0.0:
