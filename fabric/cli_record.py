@@ -160,6 +160,7 @@ def run_replay(args: argparse.Namespace) -> int:
     stop = stop_on_signals()
     with session.open_session(session.profile_from_args(args)) as zs:
         replayer = Replayer(zs, path, options, stop)
+        replayer.check()
         also = " (commands too)" if args.commands else ""
         print(f"replaying {path}: {sum(recorded.values())} samples on {len(recorded)} keys, "
               f"at {args.speed:g}x{also}", flush=True)  # fmt: skip

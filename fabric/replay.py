@@ -84,6 +84,7 @@ class Replayer:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._replayed_vehicles: set[str] = set()
         self._directory: discovery.Directory | None = None
+        self._checked = False
 
     def _wanted(self, sample: Recorded) -> bool:
         o = self.options
@@ -101,10 +102,11 @@ class Replayer:
     def _refuse_live(self, online: Sequence[str]) -> None:
         live = sorted(set(online) & self._replayed_vehicles)
         if live:
+            who = f"vehicle {live[0]} is" if len(live) == 1 else f"vehicles {', '.join(live)} are"
             raise ReplayError(
-                f"vehicle {', '.join(live)} is online in this fleet: replaying its recording "
-                "here would mix a recorded flight with a live one (agents could act on it); "
-                "replay into another --fleet, or leave it out with --vehicles"
+                f"{who} online in this fleet: replaying the recording here would mix a "
+                "recorded flight with a live one (agents could act on it); replay into another "
+                "--fleet, or leave them out with --vehicles"
             )
 
     def _on_presence(self, kind: str, name: str, online: bool) -> None:
@@ -112,11 +114,17 @@ class Replayer:
             self.report.stopped = f"vehicle {name} came online: the replay stopped"
             self.stop.set()
 
-    def run(self, progress: Callable[[ReplayReport, int], None] | None = None) -> ReplayReport:
-        """Replay to the end (or until ``stop``); ``progress(report, log_ns)`` about every
-        second."""
+    def check(self) -> None:
+        """Refuse (:class:`ReplayError`) while a vehicle this replay would put is online."""
         self._replayed_vehicles = {v for v in self._vehicles() if v != keys.ALL}
         self._refuse_live(discovery.snapshot(self.session, agents=False)[0])
+        self._checked = True
+
+    def run(self, progress: Callable[[ReplayReport, int], None] | None = None) -> ReplayReport:
+        """:meth:`check`, then replay to the end (or until ``stop``); ``progress(report,
+        log_ns)`` about every second."""
+        if not self._checked:
+            self.check()
         self._directory = discovery.Directory(self.session, self._on_presence)
         try:
             self._play(progress)
