@@ -230,6 +230,7 @@ def test_foxglove_serves_the_live_fabric(field: Field) -> None:
     assert live.stop() == 0
 
 
+@pytest.mark.slow  # ~10-17 s: two NDVI agents, a flight and its replay
 def test_replay_feeds_an_ndvi_agent_the_same_readings(field: Field, tmp_path: Path) -> None:
     """An NDVI agent stores readings over a short flight; another, fed only the replay of
     the recording, stores the same readings for the same frames."""
