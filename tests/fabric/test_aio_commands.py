@@ -26,7 +26,7 @@ def test_the_generated_module_is_up_to_date() -> None:
 
 def test_every_built_in_command_has_its_schema_and_a_method() -> None:
     assert library.MODULES
-    names = REGISTRY.names()
+    names = sorted(spec.name for spec in apigen.built_in())
     assert sorted(aio_commands.SCHEMAS) == names
     for name in names:
         spec = REGISTRY.get(name)

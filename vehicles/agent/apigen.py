@@ -100,9 +100,15 @@ def method(spec: CommandSpec) -> str:
     return "\n".join([*head, *doc, call])
 
 
-def source() -> str:
+def built_in() -> list[CommandSpec]:
+    """The built-in commands (a plugin loaded into this process registers beside them)."""
     assert library.MODULES  # every built-in command is registered
     specs = [spec for name in REGISTRY.names() if (spec := REGISTRY.get(name)) is not None]
+    return [s for s in specs if s.handler.__module__.startswith("vehicles.agent.commands.")]
+
+
+def source() -> str:
+    specs = built_in()
     table = "".join(f'    "{s.name}": a.{s.args_type.__name__},\n' for s in specs)
     methods = "\n\n".join(method(s) for s in specs)
     return (
