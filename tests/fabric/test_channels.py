@@ -101,7 +101,7 @@ def check(out: list[channels.ChannelMessage]) -> None:
 SCHEMA_TYPES = [
     *messages.TELEMETRY_TYPES.values(),
     Command, Ack, CameraFrame, *channels.PRODUCT_TYPES.values(), channels.RawSample,
-    channels.Presence, *schemas.FOXGLOVE_TYPES,
+    channels.Presence, *sorted(schemas.FOXGLOVE_TYPES, key=lambda t: t.__name__),
 ]  # fmt: skip
 
 
