@@ -16,7 +16,7 @@ from collections.abc import Callable
 import zenoh
 
 from fabric import keys
-from fabric.errors import InvalidKeyError
+from fabric.errors import FabricError, InvalidKeyError
 
 EMPTY_RETRIES = 5  # an empty liveliness answer that came at once is asked again
 EMPTY_RETRY_S = 0.05
@@ -73,6 +73,39 @@ def snapshot(
         for kind, name in names:
             found[kind].add(name)
     return sorted(found["vehicle"]), sorted(found["agent"])
+
+
+PEER_SETTLE_S = 0.5  # require_online's second look, for a peer session just opened
+
+
+class NotOnlineError(FabricError):
+    """The vehicle named is not online (no liveliness token)."""
+
+
+def not_online(vehicle: str, online: list[str]) -> NotOnlineError:
+    """``vehicle 9 is not online (online: 1, 2)``."""
+    listed = ", ".join(online) or "none"
+    return NotOnlineError(f"vehicle {vehicle} is not online (online: {listed})")
+
+
+def require_online(
+    session: zenoh.Session, vehicle: str, timeout_s: float = 1.0, settle_s: float = 0.0
+) -> list[str]:
+    """The vehicles online now, if ``vehicle`` is among them (``'*'``: any); else
+    :class:`NotOnlineError` naming those online. With ``settle_s``, a vehicle missing from
+    the first answer is looked for once more that much later: a peer session that has
+    just opened may still be finding the others (a router's client asks the router, which
+    knows every token)."""
+    online = snapshot(session, timeout_s, agents=False)[0]
+    missing = not online if vehicle == keys.ALL else vehicle not in online
+    if missing and settle_s > 0:
+        _sleep(settle_s)
+        online = snapshot(session, timeout_s, agents=False)[0]
+    if vehicle == keys.ALL and not online:
+        raise NotOnlineError("no vehicle online")
+    if vehicle != keys.ALL and vehicle not in online:
+        raise not_online(vehicle, online)
+    return online
 
 
 def _query(session: zenoh.Session, selector: str, timeout_s: float) -> list[tuple[str, str]]:

@@ -149,6 +149,15 @@ def agent_alive(agent: str = ALL) -> str:
     return f"{AGENTS_ROOT}/{agent_seg}/alive"
 
 
+def command_target(key: str) -> tuple[str, str]:
+    """(vehicle, command name) of a command key: ``uav/<id>/cmd/<name>``, or a fleet put's
+    ``uav/*/cmd/<name>`` (vehicle ``'*'``); :class:`InvalidKeyError` for any other key."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != ROOT or parts[2] != "cmd":
+        raise InvalidKeyError(f"not a command key: {key!r}")
+    return _vehicle(parts[1]), validate_name(parts[3], "command name")
+
+
 @dataclass(frozen=True, slots=True)
 class Key:
     """A parsed concrete key: ``kind`` plus whichever of the segments it has."""
@@ -181,3 +190,12 @@ def parse(key: str) -> Key:
         agent = validate_id(rest[0], "agent name")
         return Key("data", vehicle, validate_name(rest[1], "topic"), agent)
     raise InvalidKeyError(f"not a fabric key: {key!r}")
+
+
+def parse_sample(key: str) -> Key:
+    """Parse the key a sample was put on: a concrete key of the table, or a fleet command
+    ``uav/*/cmd/<name>`` (its ``vehicle`` is ``*``); raise :class:`InvalidKeyError`."""
+    parts = str(key).split("/")
+    if len(parts) == 4 and parts[0] == ROOT and parts[1] == ALL and parts[2] == "cmd":
+        return Key("cmd", ALL, validate_name(parts[3], "cmd segment"))
+    return parse(key)
