@@ -90,3 +90,17 @@ def test_the_code_histogram_of_a_crop_and_of_big_bands(tmp_path: Path) -> None:
     hist = ndvi.joint_histogram(big, np.full_like(big, 9))
     assert hist[7, 9] == 4200 * 4100
     assert hist.sum() == 4200 * 4100
+
+
+def test_bgra_and_rgb_frames_take_the_same_paths_to_the_same_results() -> None:
+    frame = frames(IMAGES[0])[1]  # 1080p: the uint16-code path
+    want = reference(frame[:, :, 2], frame[:, :, 1], 0.2)
+    bgra = cv2.cvtColor(frame, cv2.COLOR_BGR2BGRA)
+    rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+    rgba = cv2.cvtColor(frame, cv2.COLOR_BGR2RGBA)
+    assert_same(ndvi.index_stats(bgra), want)
+    assert_same(ndvi.index_stats(rgb, order="rgb"), want)
+    assert_same(ndvi.index_stats(rgba, order="rgb"), want)
+    assert np.array_equal(ndvi.frame_histogram(rgb, order="rgb"), ndvi.frame_histogram(frame))
+    flipped = frame[::-1, ::-1]  # negative strides: a view, not a copy
+    assert_same(ndvi.index_stats(flipped), want)
