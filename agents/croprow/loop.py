@@ -7,7 +7,10 @@ is sans-IO.
 Frames pass ``agents.camera.health.CameraHealth`` first: a bad frame (undecodable, or of
 another size) never reaches the mission, and each change of the camera's condition is
 logged and published on ``uav/<id>/data/croprow/camera``. The mission's state changes go
-to ``uav/<id>/data/croprow/state``.
+to ``uav/<id>/data/croprow/state``. A frame's commands go out before its detection
+(``uav/<id>/data/croprow/rows``, every other frame), so viewers never delay a setpoint;
+with ``--trace FILE`` each frame's times and commands are written there
+(:mod:`agents.croprow.trace`, for ``uav bench loop``).
 Before the mission it waits for a start (``agents.mission.start``: ``--start now`` or
 ``start_mission``) with the camera live; when asked to stop in flight it hands over
 (``agents.lifecycle``).
