@@ -58,7 +58,7 @@ class Commands(Generic[R]):
         """Arm the motors (GUIDED first when on the ground in another mode, as the thesis
         did).
 
-        ``wait_ready_s``: > 0.0, <= 3600.0.
+        ``wait_ready_s``: > 0, <= 3600.
         """
         return await self._run("arm", {"wait_ready_s": wait_ready_s, "force": force}, ack_timeout_s)
 
@@ -107,8 +107,8 @@ class Commands(Generic[R]):
     ) -> R:
         """Point the gimbal (gimbal manager v2; DO_MOUNT_CONTROL on older firmware).
 
-        ``pitch_deg``: >= -135.0, <= 45.0.
-        ``yaw_deg``: >= -180.0, <= 180.0.
+        ``pitch_deg``: >= -135, <= 45.
+        ``yaw_deg``: >= -180, <= 180.
         """
         return await self._run(
             "gimbal", {"pitch_deg": pitch_deg, "yaw_deg": yaw_deg}, ack_timeout_s
@@ -125,10 +125,10 @@ class Commands(Generic[R]):
     ) -> R:
         """Fly to a latitude, longitude and altitude above home; done when there.
 
-        ``lat_deg``: >= -90.0, <= 90.0.
-        ``lon_deg``: >= -180.0, <= 180.0.
-        ``alt_m``: >= 0.5, <= 1000.0.
-        ``timeout_s``: > 0.0, <= 3600.0.
+        ``lat_deg``: >= -90, <= 90.
+        ``lon_deg``: >= -180, <= 180.
+        ``alt_m``: >= 0.5, <= 1000.
+        ``timeout_s``: > 0, <= 3600.
         """
         return await self._run(
             "goto",
@@ -175,7 +175,7 @@ class Commands(Generic[R]):
         """Upload a waypoint mission; done when the autopilot accepted every item.
 
         ``waypoints``: length >= 1, length <= 700.
-        ``takeoff_alt_m``: >= 0.5, <= 1000.0.
+        ``takeoff_alt_m``: >= 0.5, <= 1000.
         """
         return await self._run(
             "mission",
@@ -195,7 +195,7 @@ class Commands(Generic[R]):
         ground).
 
         ``first_item``: >= 0, <= 700.
-        ``timeout_s``: > 0.0, <= 3600.0.
+        ``timeout_s``: > 0, <= 3600.
         """
         return await self._run(
             "mission_start",
@@ -216,12 +216,12 @@ class Commands(Generic[R]):
     ) -> R:
         """Move by a body-frame offset (forward, right, down), turning by ``yaw_deg``.
 
-        ``forward_m``: >= -10000.0, <= 10000.0.
-        ``right_m``: >= -10000.0, <= 10000.0.
-        ``down_m``: >= -10000.0, <= 10000.0.
-        ``yaw_deg``: >= -360.0, <= 360.0.
-        ``timeout_s``: > 0.0, <= 3600.0.
-        ``tolerance_m``: >= 0.03, <= 50.0.
+        ``forward_m``: >= -10000, <= 10000.
+        ``right_m``: >= -10000, <= 10000.
+        ``down_m``: >= -10000, <= 10000.
+        ``yaw_deg``: >= -360, <= 360.
+        ``timeout_s``: > 0, <= 3600.
+        ``tolerance_m``: >= 0.03, <= 50.
         """
         return await self._run(
             "move_by",
@@ -267,7 +267,7 @@ class Commands(Generic[R]):
         value.
 
         ``name``: matching '^[A-Z][A-Z0-9_]{0,15}$'.
-        ``value``: >= -3.4e+38, <= 3.4e+38.
+        ``value``: >= -339999999999999996123846586046231871488, <= 339999999999999996123846586046231871488.
         """
         return await self._run("set_param", {"name": name, "value": value}, ack_timeout_s)
 
@@ -285,12 +285,12 @@ class Commands(Generic[R]):
     ) -> R:
         """Fly to a LOCAL_NED position (or an offset in the body frame); done when there.
 
-        ``north_m``: >= -10000.0, <= 10000.0.
-        ``east_m``: >= -10000.0, <= 10000.0.
-        ``down_m``: >= -10000.0, <= 10000.0.
-        ``yaw_deg``: >= -360.0, <= 360.0.
-        ``timeout_s``: > 0.0, <= 3600.0.
-        ``tolerance_m``: >= 0.03, <= 50.0.
+        ``north_m``: >= -10000, <= 10000.
+        ``east_m``: >= -10000, <= 10000.
+        ``down_m``: >= -10000, <= 10000.
+        ``yaw_deg``: >= -360, <= 360.
+        ``timeout_s``: > 0, <= 3600.
+        ``tolerance_m``: >= 0.03, <= 50.
         """
         return await self._run(
             "set_position",
@@ -329,8 +329,8 @@ class Commands(Generic[R]):
     ) -> R:
         """Set the horizontal speed of position targets (DO_CHANGE_SPEED); done on its ack.
 
-        ``ground_m_s``: > 0.0, <= 50.0.
-        ``air_m_s``: > 0.0, <= 50.0.
+        ``ground_m_s``: > 0, <= 50.
+        ``air_m_s``: > 0, <= 50.
         """
         return await self._run(
             "set_speed", {"ground_m_s": ground_m_s, "air_m_s": air_m_s}, ack_timeout_s
@@ -349,10 +349,10 @@ class Commands(Generic[R]):
     ) -> R:
         """Fly at a velocity (local NED or body frame); done when the velocity is reached.
 
-        ``north_m_s``: >= -50.0, <= 50.0.
-        ``east_m_s``: >= -50.0, <= 50.0.
-        ``down_m_s``: >= -50.0, <= 50.0.
-        ``yaw_rate_deg_s``: >= -180.0, <= 180.0.
+        ``north_m_s``: >= -50, <= 50.
+        ``east_m_s``: >= -50, <= 50.
+        ``down_m_s``: >= -50, <= 50.
+        ``yaw_rate_deg_s``: >= -180, <= 180.
         """
         return await self._run(
             "set_velocity",
@@ -378,8 +378,8 @@ class Commands(Generic[R]):
         """Turn to a heading (or by an angle, ``relative``); done when the heading is
         reached.
 
-        ``heading_deg``: >= -360.0, <= 360.0.
-        ``rate_deg_s``: > 0.0, <= 360.0.
+        ``heading_deg``: >= -360, <= 360.
+        ``rate_deg_s``: > 0, <= 360.
         """
         return await self._run(
             "set_yaw",
@@ -396,7 +396,7 @@ class Commands(Generic[R]):
     ) -> R:
         """Sprayer on/off (DO_SPRAYER); ``rate`` drives the pump servo channel configured.
 
-        ``rate``: >= 0.0, <= 1.0.
+        ``rate``: >= 0, <= 1.
         """
         return await self._run("spray", {"on": on, "rate": rate}, ack_timeout_s)
 
@@ -433,6 +433,6 @@ class Commands(Generic[R]):
     ) -> R:
         """Take off in GUIDED to ``alt_m`` above home; done when the altitude is reached.
 
-        ``alt_m``: >= 0.5, <= 1000.0.
+        ``alt_m``: >= 0.5, <= 1000.
         """
         return await self._run("takeoff", {"alt_m": alt_m}, ack_timeout_s)

@@ -67,13 +67,21 @@ def render(tp: Any) -> str:
     return f"a.{name}" if getattr(arguments, name, None) is tp else name
 
 
+def _bound(value: Any) -> str:
+    """A bound as written the same whatever its type: ``Annotated`` types are cached by
+    equality, so ``Meta(le=1)`` may come back as another module's ``Meta(le=1.0)``."""
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return repr(value)
+
+
 def limits(tp: Any) -> str:
-    """``>= 0.5, <= 1000.0`` from the schema's ``Meta``, or ""."""
+    """``>= 0.5, <= 1000`` from the schema's ``Meta``, or ""."""
     origin = typing.get_origin(tp)
     if origin is typing.Annotated:
         metas = [m for m in typing.get_args(tp)[1:] if isinstance(m, msgspec.Meta)]
-        return ", ".join(f"{word} {getattr(m, attr)!r}" for m in metas for attr, word in _BOUNDS
-                         if getattr(m, attr) is not None)  # fmt: skip
+        return ", ".join(f"{word} {_bound(getattr(m, attr))}" for m in metas
+                         for attr, word in _BOUNDS if getattr(m, attr) is not None)  # fmt: skip
     if origin in (typing.Union, types.UnionType):
         return ", ".join(found for t in typing.get_args(tp) if (found := limits(t)))
     return ""
