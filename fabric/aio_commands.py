@@ -267,7 +267,7 @@ class Commands(Generic[R]):
         value.
 
         ``name``: matching '^[A-Z][A-Z0-9_]{0,15}$'.
-        ``value``: >= -339999999999999996123846586046231871488, <= 339999999999999996123846586046231871488.
+        ``value``: >= -3.4e+38, <= 3.4e+38.
         """
         return await self._run("set_param", {"name": name, "value": value}, ack_timeout_s)
 

@@ -70,7 +70,7 @@ def render(tp: Any) -> str:
 def _bound(value: Any) -> str:
     """A bound as written the same whatever its type: ``Annotated`` types are cached by
     equality, so ``Meta(le=1)`` may come back as another module's ``Meta(le=1.0)``."""
-    if isinstance(value, float) and value.is_integer():
+    if isinstance(value, float) and value.is_integer() and abs(value) < 1e15:
         return str(int(value))
     return repr(value)
 
