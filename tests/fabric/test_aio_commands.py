@@ -42,7 +42,7 @@ def test_a_method_takes_the_schema_fields_as_keywords() -> None:
     assert sig.parameters["alt_m"].kind is inspect.Parameter.KEYWORD_ONLY
     goto = inspect.signature(Vehicle.goto)
     assert goto.parameters["lat_deg"].default is inspect.Parameter.empty  # required
-    assert "``alt_m``: >= 0.5, <= 1000.0." in (Vehicle.goto.__doc__ or "")
+    assert "``alt_m``: >= 0.5, <= 1000." in (Vehicle.goto.__doc__ or "")
 
 
 def test_arguments_are_checked_before_sending() -> None:
