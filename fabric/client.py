@@ -32,6 +32,8 @@ import zenoh
 from fabric import discovery, keys, messages, signing
 from fabric.errors import DecodeError, FabricError, InvalidKeyError
 from fabric.messages import Ack, Command, Encoding, Telemetry, VehicleState
+from fabric.redelivery import Redelivery
+from fabric.resend import ResendPolicy
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +47,7 @@ class AckTimeoutError(FabricError):
 
 _HANDLES = threading.Lock()  # guards every handle's acks and callbacks (rarely contended)
 MAX_CACHED_KEYS = 256
+DEFAULT_RESEND = ResendPolicy()
 
 
 class CommandHandle:
@@ -62,6 +65,9 @@ class CommandHandle:
         self._gate = threading.Lock()
         self._gate.acquire()
         self._callbacks: list[Callable[[Ack], None]] = []
+        self.payload = b""  # as first sent (unsigned): a re-send puts these bytes again
+        self.sends = 1  # times put (re-sends included)
+        self.unanswered = False  # its TTL ended with no ack at all: the client's expired
 
     @property
     def id(self) -> str:
@@ -139,7 +145,10 @@ class Client:
         priority: int = 0,
         encoding: Encoding = "msgpack",
         signer: signing.Signer | None = None,
+        resend: ResendPolicy | None = DEFAULT_RESEND,
     ) -> None:
+        """``resend``: when an unanswered command is sent again (``fabric.resend``);
+        None: never."""
         self.session = session
         self.source = keys.validate_name(source, "source")
         if signer is not None and signer.source != self.source:
@@ -159,6 +168,9 @@ class Client:
         self._subs: list[Any] = [
             session.declare_subscriber(keys.ack(keys.ALL, self.source), self._on_ack)
         ]
+        self._redelivery = (
+            None if resend is None else Redelivery(session, self._resend, self._expire, resend)
+        )
 
     # --- commands ------------------------------------------------------------------------
 
@@ -193,13 +205,47 @@ class Client:
         handle = CommandHandle(vehicle, name, command)
         with self._lock:
             self._pending[(vehicle, command.id)] = handle
-        payload = messages.encode(command, self.encoding)
+        handle.payload = payload = messages.encode(command, self.encoding)
+        if self._redelivery is not None:  # before the put: its ack may beat us back
+            self._redelivery.track((vehicle, command.id), vehicle, ttl_s)
+        self._put(publisher, payload)
+        return handle
+
+    def _put(self, publisher: zenoh.Publisher, payload: bytes) -> None:
         if self.signer is None:
             publisher.put(payload)
-        else:
+        else:  # signed afresh each time: a re-send is no replay of an old signature
             key = str(publisher.key_expr)
             publisher.put(signing.frame(self.signer.sign(key, payload, time.time()), payload))
-        return handle
+
+    def _resend(self, key: Any, sends: int) -> None:
+        """Put an unanswered command again (on the redelivery thread); a fleet command
+        goes again to each vehicle that owes an answer, on its own key."""
+        with self._lock:
+            handle = self._pending.get(key)
+        if handle is None:  # answered meanwhile
+            if self._redelivery is not None:
+                self._redelivery.forget(key)
+            return
+        handle.sends = sends
+        try:
+            self._put(self._publisher(handle.vehicle, handle.name), handle.payload)
+        except zenoh.ZError as exc:  # the session closing under us
+            log.warning("re-send of %s %s failed: %s", handle.name, handle.id, exc)
+
+    def _expire(self, key: Any, sends: int) -> None:
+        """The TTL of ``key`` ended with no ack at all: the client reports it expired."""
+        with self._lock:
+            handle = self._pending.pop(key, None)
+        if handle is None:
+            return
+        handle.unanswered = True
+        ttl = handle.command.ttl_s or 0.0
+        detail = (f"no answer from vehicle {handle.vehicle} within its ttl of {ttl:g} s "
+                  f"(sent {sends} times): it will not run now, though it may have run "
+                  "with its acks lost")  # fmt: skip
+        handle._deliver(Ack(id=handle.id, command=handle.name, status="expired",
+                            vehicle=handle.vehicle, source=self.source, detail=detail))  # fmt: skip
 
     def _publisher(self, vehicle: str, name: str) -> zenoh.Publisher:
         publisher = self._publishers.get((vehicle, name))
@@ -233,6 +279,10 @@ class Client:
                 self._pending[(vehicle, command.id)] = handle
         key = keys.cmd(keys.ALL, messages.canonical_command(name))
         payload = messages.encode(command, self.encoding)
+        for vehicle, handle in handles.items():
+            handle.payload = payload
+            if self._redelivery is not None:
+                self._redelivery.track((vehicle, command.id), vehicle, ttl_s)
         if self.signer is not None:
             payload = signing.frame(self.signer.sign(key, payload, time.time()), payload)
         self.session.put(key, payload, congestion_control=BLOCK)
@@ -256,6 +306,8 @@ class Client:
             else:
                 handle = self._pending.get((vehicle, ack.id))
         if handle is not None:
+            if self._redelivery is not None:
+                self._redelivery.acked((vehicle, ack.id), ack.terminal)
             handle._deliver(ack)
 
     def _genuine(self, key: str, payload: bytes, attachment: zenoh.ZBytes | None) -> bool:
@@ -332,6 +384,8 @@ class Client:
         return discovery.snapshot(self.session, timeout_s)[0]
 
     def close(self) -> None:
+        if self._redelivery is not None:
+            self._redelivery.close()
         for publisher in self._publishers.values():
             publisher.undeclare()
         self._publishers.clear()

@@ -11,7 +11,9 @@ A JSON5 file given with ``--zenoh-config FILE`` replaces these defaults wholesal
 mode and endpoints flags still apply on top of it, so one file serves many processes).
 The transport lease is tuned from zenoh's 10 s to ``lease_ms`` (800 ms by default) on
 every profile, so that a vanished process's liveliness token disappears within 1 s;
-raise it on lossy radio links with ``--lease-ms``.
+raise it on lossy radio links with ``--lease-ms``. A lost router is dialled again every
+250 ms at first, backing off to 1 s (zenoh's 1 s to 4 s), so that a healed link or a
+restarted router carries telemetry again within about a second.
 
 Credentials (``--credentials DIR`` from ``uav certs issue``, env ``UAV_CREDENTIALS``, or
 the single ``--tls-*`` / ``--user`` / ``--password-file`` flags; see
@@ -56,6 +58,7 @@ ENV_FLEET = "UAV_FLEET"  # the default of --fleet
 DEFAULT_FLEET = keys.DEFAULT_FLEET
 MAX_REMEMBERED_SESSIONS = 1024  # fleet_of's memory (a process opens a handful)
 ENV_SIGN_KEY = "UAV_SIGN_KEY"  # the default of --sign-key
+CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,7 @@ def make_config(profile: Profile) -> zenoh.Config:
         _insert(conf, "transport/link/tx/lease", profile.lease_ms)
         _insert(conf, "transport/link/tx/keep_alive", 4)
         _insert(conf, "timestamping/enabled", True)
+        _insert(conf, "connect/retry", CONNECT_RETRY)
         _insert(conf, "scouting/multicast/enabled", profile.multicast and profile.mode != "client")
     _insert(conf, "mode", profile.mode)
     if profile.connect:

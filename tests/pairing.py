@@ -49,14 +49,19 @@ class Pair:
         dt: float = 0.02,
         registry: Registry = REGISTRY,
         late_texts: bool = True,
+        grace_s: float = 0.0,
     ) -> None:
+        """``grace_s``: the config's ``controller_loss.grace_s`` (0 here, so that the
+        controller-loss tests see a liveliness loss count at once; the grace has its own)."""
         self.t = 0.0
         self.late_texts = late_texts  # STATUSTEXTs a step after the rest, as ArduPilot does
         self._held: list[Any] = []
         self.drop_heartbeats = 0  # lose the autopilot's next N heartbeats on the way
         self.dt = dt
         self.sim = SimVehicle(sim or SimConfig(sysid=1, ekf_delay_s=3.0), 0.0)
-        self.config = with_operator(config or VehicleConfig(id="1", system_id=1, arm_wait_s=30.0))
+        config = with_operator(config or VehicleConfig(id="1", system_id=1, arm_wait_s=30.0))
+        loss = msgspec.structs.replace(config.controller_loss, grace_s=grace_s)
+        self.config = msgspec.structs.replace(config, controller_loss=loss)
         self.core = VehicleCore(self.config, 0.0, registry)
         self.signers = {
             name: signing.Signer(name, signing.decode_key(policy.key))
@@ -219,10 +224,15 @@ class Pair:
 def check_lives(pair: Pair, final: bool) -> None:
     """Every command's acks so far are one life: refused (rejected, expired) on arrival
     until accepted, then queued, maybe executing, and at most one terminal ack after which
-    nothing comes but refusals of other commands sent under the same id; ``final``: every
-    accepted command has ended."""
+    nothing comes but refusals of other commands sent under the same id, and the terminal
+    ack itself again (the same one, answering a re-send); ``final``: every accepted
+    command has ended."""
     history: dict[tuple[str, str], list[str]] = {}
+    seen_acks: set[int] = set()
     for ack in pair.acks:
+        if id(ack) in seen_acks:
+            continue  # answered again to a re-send: the same ack, not another life
+        seen_acks.add(id(ack))
         history.setdefault((ack.source, ack.id), []).append(ack.status)
     for key, seen in history.items():
         refused = seen.index("queued") if "queued" in seen else len(seen)

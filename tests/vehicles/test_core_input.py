@@ -315,17 +315,19 @@ def test_a_queued_command_whose_ttl_elapses_is_expired_never_run() -> None:
     assert pair.sim.gimbal_pitch_deg == 0.0
 
 
-def test_another_command_under_a_used_id_is_rejected_a_resend_ignored() -> None:
+def test_another_command_under_a_used_id_is_rejected_a_resend_answered_again() -> None:
     pair = ready()
     pair.send("gimbal", {"pitch_deg": -10.0}, id="g1")
     pair.send("gimbal", {"pitch_deg": -10.0}, id="g1")  # the same again: a re-send
     pair.send("gimbal", {"pitch_deg": "down"}, id="g1")  # another (malformed) command
     pair.send("get_position", id="g1")  # another command
     acks = [a for a in pair.acks if a.id == "g1"]
-    assert [a.status for a in acks] == ["queued", "executing", "done", "rejected", "rejected"]
-    assert "malformed" not in acks[3].detail
-    assert "$.args.pitch_deg" in acks[3].detail
-    assert acks[4].detail == (
+    statuses = [a.status for a in acks]
+    assert statuses == ["queued", "executing", "done", "done", "rejected", "rejected"]
+    assert acks[3] is acks[2]  # the re-send got the terminal ack again, the very same
+    assert "malformed" not in acks[4].detail
+    assert "$.args.pitch_deg" in acks[4].detail
+    assert acks[5].detail == (
         "id 'g1' of agent was already used for another command (gimbal): ids are unique per source"
     )
     assert pair.core.status().rejected == {"duplicate": 1, "arguments": 1, "reused": 1}
@@ -343,11 +345,14 @@ def test_another_command_under_the_id_of_a_running_one_is_counted_not_answered()
     assert pair.statuses("a1") == ["queued", "executing", "done", "rejected"]
 
 
-def test_a_resent_command_runs_once_and_is_counted_as_duplicate() -> None:
+def test_a_resent_command_runs_once_is_answered_again_and_counted_as_duplicate() -> None:
     pair = ready()
     for _ in range(3):
         pair.send("spray", {"on": True}, id="s1")
-    assert pair.statuses("s1") == ["queued", "executing", "done"]
+    assert pair.statuses("s1") == ["queued", "executing", "done", "done", "done"]
+    done = [a for a in pair.acks if a.id == "s1" and a.terminal]
+    assert done[1] is done[0]
+    assert done[2] is done[0]
     sprays = [m for m in pair.to_autopilot if m.get_type() == "COMMAND_LONG" and m.command == 216]
     assert len(sprays) == 1
     assert pair.core.status().rejected == {"duplicate": 2}

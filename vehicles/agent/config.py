@@ -32,6 +32,9 @@ class ControllerLoss(Struct, forbid_unknown_fields=True, frozen=True):
     """When the source holding motion control disappears: hold, then RTL."""
 
     rtl_after_s: Annotated[float, Meta(ge=0)] = 10.0
+    # a source's liveliness gone this long counts as its loss (ArduPilot's FS_GCS_TIMEOUT,
+    # 5 s): a router restart or a short partition drops every token for about a second
+    grace_s: Annotated[float, Meta(ge=0, le=60)] = 5.0
     # ground stations: their loss is not followed by RTL, and their motion commands may
     # take over from the vehicle's own hold or RTL
     gcs_sources: list[str] = msgspec.field(default_factory=lambda: ["operator"])

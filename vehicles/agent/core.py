@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import itertools
 import logging
-from collections import Counter
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -146,6 +146,11 @@ class VehicleCore:
         self.closing = False  # the agent is stopping: no command is taken any more
         self.stop_action: stopping.StopAction | None = None
         self._stop_sent_at = 0.0
+        self._started_wall = wall  # a command issued before it may have run in a former run
+        # the terminal ack of each (source, id) that ended: a re-send is answered with it
+        self._ended: OrderedDict[tuple[str, str], AckPublish] = OrderedDict()
+        self._absent: dict[str, float] = {}  # agents whose liveliness went: when it counts
+        self.resent_answers = 0  # terminal acks sent again to a re-send
 
     # --- commands ----------------------------------------------------------------------
 
@@ -171,8 +176,19 @@ class VehicleCore:
                 return self._drain()
         req = self._admit(key_name, payload, now, wall, key_expr, attachment)
         if req is not None:
-            self._apply(self.executor.submit(req, now), now)
+            effects = self.executor.submit(req, now)
+            if not effects:  # a re-send (or another command under a live one's id)
+                self._answer_again(req.source, req.id)
+            self._apply(effects, now)
         return self._drain()
+
+    def _answer_again(self, source: str, cmd_id: str) -> None:
+        """A re-send of a command that ended gets its terminal ack again, the same one:
+        its sender missed it (a partition, a router restart)."""
+        ended = self._ended.get((source, cmd_id))
+        if ended is not None and self._may_answer(source):
+            self.resent_answers += 1
+            self._out.append(ended)
 
     def _reject(
         self,
@@ -197,6 +213,8 @@ class VehicleCore:
                 self.rejected[counter] += 1
             else:
                 self.executor.duplicates += 1
+                if not self.executor.live(source, cmd_id):
+                    self._answer_again(source, cmd_id)
             return
         self.rejected[counter] += 1
         if not self._may_answer(source):
@@ -287,6 +305,11 @@ class VehicleCore:
         if cmd.ttl_s is not None:
             age = max(0.0, wall - cmd.issued_at) if cmd.issued_at is not None else 0.0
             expires = now + cmd.ttl_s - age
+        if (expires is None or expires > now) and (
+            reason := self._before_start(cmd.issued_at, wall)
+        ):
+            self._reject(reason, "before_start", ident, name, key)
+            return None
         gcs = policy is not None and (policy.gcs or cmd.source in self._gcs_names)
         priority = self._priority(cmd.priority, spec.kind != "plain", gcs, now)
         meta: dict[str, Any] = {"checked": self._model_version, "fingerprint": self._fingerprint}
@@ -296,6 +319,17 @@ class VehicleCore:
             meta["auto_id"] = True
         return Request(ident[1], cmd.source, name, args, priority, spec.kind,
                        decoded.encoding, now, expires, meta)  # fmt: skip
+
+    def _before_start(self, issued_at: float | None, wall: float) -> str:
+        """Why a command issued before this agent started is not run ("" when it may be):
+        the agent's run before this one may have executed it (its ack lost), and a re-send
+        must never run twice. A clock set back since the start turns the check off."""
+        started = self._started_wall
+        if issued_at is None or not issued_at < started <= wall:
+            return ""
+        return (f"issued {started - issued_at:.1f} s before this vehicle agent started: its "
+                "run before may have executed it, and a command never runs twice (or the "
+                "sender's clock is behind)")  # fmt: skip
 
     def _refuse_undecoded(self, reason: str, counter: str, payload: bytes, key_name: str) -> None:
         """A command that did not decode: answered when its source can be read, counted."""
@@ -442,7 +476,18 @@ class VehicleCore:
             self._fence_hold_ended(eff.status)
         ack = Ack(id=req.id, command=req.name, status=eff.status, vehicle=self.vehicle,
                   source=req.source, detail=eff.detail, result=eff.result)  # fmt: skip
-        self._out.append(AckPublish(ack, req.encoding, req.meta.get("key")))  # type: ignore[arg-type]
+        out = AckPublish(ack, req.encoding, req.meta.get("key"))  # type: ignore[arg-type]
+        self._out.append(out)
+        if ack.terminal and not req.meta.get("internal") and not req.meta.get("auto_id"):
+            self._remember_end((req.source, req.id), out)
+
+    def _remember_end(self, ident: tuple[str, str], out: AckPublish) -> None:
+        """The first terminal ack of ``ident`` (its only life), kept for re-sends."""
+        if ident in self._ended:
+            return  # a later refusal of another command under that id is not its answer
+        self._ended[ident] = out
+        if len(self._ended) > self.config.limits.remember_shared_ids:
+            self._ended.popitem(last=False)
 
     def _start(self, req: Request, now: float) -> None:
         spec = self.registry.get(req.name)
@@ -560,6 +605,8 @@ class VehicleCore:
         self._apply(self.executor.tick(now), now)
         self._poll_flows(now)
         self._check_fence(now)
+        if self._absent:
+            self._absences(now)
         self._controller_timers(now)
         self._periodic(now)
         return self._drain()
@@ -693,11 +740,29 @@ class VehicleCore:
         return self._drain()
 
     def handle_agent(self, name: str, online: bool, now: float) -> list[Effect]:
-        """Liveliness of ``agents/<name>/alive`` changed."""
+        """Liveliness of ``agents/<name>/alive`` changed. A loss counts after
+        ``controller_loss.grace_s`` (as ArduPilot's FS_GCS_TIMEOUT): a router restart or a
+        short partition drops every token at once, and they come back within a second."""
         self._now = now
-        if not online:
+        if online:
+            self._absent.pop(name, None)
+        elif self.config.controller_loss.grace_s > 0:
+            self._absent.setdefault(name, now + self.config.controller_loss.grace_s)
+        else:
             self._apply(self.executor.source_gone(name, now), now)
         return self._drain()
+
+    def _absences(self, now: float) -> None:
+        """Agents gone for longer than the grace: now they are lost."""
+        for name, due in list(self._absent.items()):
+            if now >= due:
+                del self._absent[name]
+                grace = self.config.controller_loss.grace_s
+                reason = f"{name} holding motion control went offline ({grace:g} s ago)"
+                if self.executor.commander == name and self.executor.holder(now) is None:
+                    reason = (f"{name}, in control since its last motion command, went "
+                              f"offline ({grace:g} s ago)")  # fmt: skip
+                self._apply(self.executor.source_gone(name, now, reason), now)
 
     def handle_stop(self, now: float) -> list[Effect]:
         """The agent is stopping: no command is taken from now on, every command ends,
@@ -768,6 +833,7 @@ class VehicleCore:
         times += [d for r in self.flows.values() if (d := r.next_deadline()) is not None]
         if self._rtl_at is not None:
             times.append(self._rtl_at)
+        times += self._absent.values()
         if self.model.heard_at is not None:
             times.append(self.model.heard_at + LINK_TIMEOUT_S)
         return min(times)

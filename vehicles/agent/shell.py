@@ -394,7 +394,8 @@ class VehicleAgent:
     # --- what the loop thread publishes -------------------------------------------------
 
     def _publish_ack(self, eff: AckPublish) -> None:
-        eff.ack.at = time.time()
+        if not eff.ack.at:  # a terminal ack sent again to a re-send keeps its time
+            eff.ack.at = time.time()
         self.endpoint.publish_ack(eff.ack, eff.encoding, eff.key, self.core.fleet)
 
     def _trace(self, eff: Executed, written: float, received: float | None) -> None:
