@@ -87,6 +87,13 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gps-noise", type=float, default=0.0, help="GPS error std dev, m")
     p.add_argument("--port-file", type=Path, help="also write the endpoints as JSON here")
     p.add_argument(
+        "--command-log",
+        type=Path,
+        metavar="FILE",
+        help="append a JSON line for every COMMAND_LONG/COMMAND_INT/SET_MODE a vehicle is "
+        "told (its parameters, MAVLink confirmation): exactly-once checks",
+    )
+    p.add_argument(
         "--mavlink-key",
         type=Path,
         metavar="FILE",
@@ -217,7 +224,10 @@ def run(args: argparse.Namespace) -> int:
     vehicles = [SimVehicle(cfg, now) for cfg in _configs(args)]
     with contextlib.ExitStack() as stack:
         publisher = _camera(args, ids, vehicles, stack) if args.camera_hz else None
-        server = SimServer(vehicles, clock, args.host)
+        command_log = _command_log(args.command_log)
+        if command_log is not None:
+            stack.callback(command_log.close)
+        server = SimServer(vehicles, clock, args.host, command_log)
         stack.callback(server.close)
         if publisher is not None:
             publisher.attach(server)
@@ -227,6 +237,17 @@ def run(args: argparse.Namespace) -> int:
         print(publisher.summary(), flush=True)
     LOG.info("simulator stopped")
     return 0
+
+
+def _command_log(path: Path | None) -> Any:
+    from vehicles.sim.journal import CommandLog  # noqa: PLC0415
+
+    if path is None:
+        return None
+    try:
+        return CommandLog(path)
+    except OSError as exc:
+        raise SimError(f"--command-log {path}: {exc.strerror or exc}") from None
 
 
 def _announce(args: argparse.Namespace, server: Any, vehicles: list[Any], ids: list[str]) -> None:

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from vehicles.sim.errors import SimError
+from vehicles.sim.journal import CommandLog
 from vehicles.sim.vehicle import LINKS, Send, SimVehicle
 
 LOG = logging.getLogger(__name__)
@@ -73,9 +74,17 @@ class SimServer:
     """Serves ``vehicles`` over TCP until :meth:`stop` is called."""
 
     def __init__(
-        self, vehicles: list[SimVehicle], clock: SimClock, host: str = "127.0.0.1"
+        self,
+        vehicles: list[SimVehicle],
+        clock: SimClock,
+        host: str = "127.0.0.1",
+        command_log: CommandLog | None = None,
     ) -> None:
+        """``command_log``: every command the vehicles are told is appended to it."""
         self.vehicles = vehicles
+        self.command_log = command_log
+        for vehicle in vehicles if command_log is not None else ():
+            vehicle.journal = []
         self.clock = clock
         self.host = host
         self._selector = selectors.DefaultSelector()
@@ -172,6 +181,9 @@ class SimServer:
                 self._drop(client, "internal error")
             sends = []
         self._deadlines[index] = vehicle.next_deadline()
+        if vehicle.journal and self.command_log is not None:
+            self.command_log.record(vehicle.sysid, vehicle.journal)
+            vehicle.journal.clear()
         touched: dict[int, _Client] = {}
         for send in sends:
             target = self._clients.get((index, send.link))

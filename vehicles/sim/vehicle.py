@@ -52,6 +52,7 @@ from vehicles.sim.pose import Pose, PoseHistory
 
 LOG = logging.getLogger(__name__)
 LINKS = 3
+JOURNALED = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE"})  # --command-log
 STATUSTEXT_LEN = 50
 _MISSION_TYPES = frozenset(
     {
@@ -118,6 +119,9 @@ class SimVehicle:
         if cfg.mavlink_key is not None:
             self.keyring.install(cfg.mavlink_key, 0)
         self.counters = Counters()
+        # what the autopilot was told (COMMAND_LONG/INT, SET_MODE), when the shell keeps a
+        # command log (``uav sim --command-log``): it drains this after every call
+        self.journal: list[Message] | None = None
         self.history = PoseHistory()
         self._mode_set_early = False
         self._disarm_since: float | None = None
@@ -274,6 +278,8 @@ class SimVehicle:
 
     def _handle(self, link: int, msg: Message, now: float) -> None:
         kind = msg.get_type()
+        if self.journal is not None and kind in JOURNALED:
+            self.journal.append(msg)
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             commands.handle_command(self, link, msg, now)
         elif kind == "SET_MODE":
