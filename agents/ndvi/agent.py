@@ -85,7 +85,7 @@ class NdviLoop:
         self.index = args.index
         curve = Curve.parse(args.prescription) if args.prescription else Curve()
         self.prescription = None if args.no_spray else Prescription(curve)
-        self.seq = 0
+        self.seq = store.last_seq(rt.vehicle)  # a restart goes on numbering
         self.recorded = 0
         self.counters = {"readings": 0, "unpaired": 0, "unusable": 0, "spray_refused": 0}
         self._state = ""

@@ -55,6 +55,12 @@ class ReadingStore:
         rows = self.db.execute(f"SELECT {cols} FROM readings ORDER BY rowid").fetchall()
         return [msgspec.convert(dict(zip(_FIELDS, row, strict=True)), NdviReading) for row in rows]
 
+    def last_seq(self, vehicle: str) -> int:
+        """The highest ``seq`` stored for ``vehicle`` (0: none): a restarted agent goes on
+        from it, so that (vehicle, seq) names one reading across restarts."""
+        row = self.db.execute("SELECT MAX(seq) FROM readings WHERE vehicle = ?", (vehicle,))
+        return int(row.fetchone()[0] or 0)
+
     def count(self) -> int:
         return int(self.db.execute("SELECT COUNT(*) FROM readings").fetchone()[0])
 

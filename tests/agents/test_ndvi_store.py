@@ -42,6 +42,19 @@ def test_round_trip_keeps_types(tmp_path: Path) -> None:
     store.close()
 
 
+def test_the_last_seq_of_a_vehicle_lets_a_restarted_agent_number_on(tmp_path: Path) -> None:
+    store = ReadingStore(tmp_path / "x.db")
+    assert store.last_seq("1") == 0
+    for vehicle, seq in (("1", 1), ("1", 2), ("2", 9)):
+        store.add(NdviReading(vehicle=vehicle, seq=seq, capture_s=0.0, time_boot_s=0.0,
+                              index="gndvi", mean=0.1, valid_px=1, excluded_px=0,
+                              vegetation_fraction=0.0))  # fmt: skip
+    store.close()
+    reopened = ReadingStore(tmp_path / "x.db")
+    assert (reopened.last_seq("1"), reopened.last_seq("2")) == (2, 9)
+    reopened.close()
+
+
 @pytest.mark.parametrize(("index", "rate"), [(0.0, 1.0), (0.2, 1.0), (0.3, 0.8), (0.7, 0.0),
                                              (0.9, 0.0)])  # fmt: skip
 def test_default_curve(index: float, rate: float) -> None:
