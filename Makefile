@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # small numpy products must not spin OpenBLAS threads on a 2-core machine
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-all lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ demo: $(STAMP)
 	$(BIN)/uav demo --vehicles 2 --speedup 4 --out demo-out
 
 test: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+# the long runs too (tests marked slow: a 60 s link down, a chaos run)
+test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)

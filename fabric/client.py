@@ -230,8 +230,10 @@ class Client:
         handle.sends = sends
         try:
             self._put(self._publisher(handle.vehicle, handle.name), handle.payload)
-        except zenoh.ZError as exc:  # the session closing under us
-            log.warning("re-send of %s %s failed: %s", handle.name, handle.id, exc)
+        except zenoh.ZError as exc:  # the session closed under us: nothing can go out
+            log.info("re-sends stopped at %s %s: %s", handle.name, handle.id, exc)
+            if self._redelivery is not None:
+                self._redelivery.close()
 
     def _expire(self, key: Any, sends: int) -> None:
         """The TTL of ``key`` ended with no ack at all: the client reports it expired."""

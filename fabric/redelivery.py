@@ -10,6 +10,7 @@ commands it owes an answer go again at once rather than at their next interval.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -41,6 +42,7 @@ class Redelivery:
         self._wake = threading.Condition()
         self._thread: threading.Thread | None = None
         self._closed = False
+        self._until: float | None = None  # what the thread sleeps until (None: for news)
         self._sub: Any = session.liveliness().declare_subscriber(
             keys.vehicle_alive(), self._on_alive
         )
@@ -58,8 +60,8 @@ class Redelivery:
             if self._thread is None:
                 self._thread = threading.Thread(target=self._run, name="resend", daemon=True)
                 self._thread.start()
-            elif ttl_s is not None and ttl_s < self._schedule.policy.first_s:
-                self._wake.notify()  # its TTL may end before the thread's next deadline
+            elif self._until is None or self._schedule.next_due(key) < self._until:
+                self._wake.notify()  # due before the thread would wake by itself
 
     def acked(self, key: Hashable, terminal: bool) -> None:
         with self._wake:
@@ -92,7 +94,9 @@ class Redelivery:
                 deadline = self._schedule.next_deadline()
                 now = self._clock()
                 if deadline is None or deadline > now:
+                    self._until = deadline
                     self._wake.wait(None if deadline is None else deadline - now)
+                    self._until = None
                     continue
                 found = self._schedule.due(now)
             for key, sends in found.resend:
@@ -102,8 +106,11 @@ class Redelivery:
 
     def close(self) -> None:
         with self._wake:
+            if self._closed:
+                return
             self._closed = True
             self._wake.notify()
-        self._sub.undeclare()
+        with contextlib.suppress(zenoh.ZError):  # the session may be closed already
+            self._sub.undeclare()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)

@@ -40,7 +40,7 @@ class ResendPolicy:
     confirmed_s: float = 5.0  # after a non-terminal ack (a lost terminal ack)
     horizon_s: float = 600.0  # no news this long: given up (the vehicle's rtl_timeout_s)
     per_s: float = 50.0  # re-sends a second, at most (all commands of the client)
-    burst: int = 100
+    burst: int = 20  # after a partition: its backlog spread out, not one flood
 
     def __post_init__(self) -> None:
         if not (0 < self.first_s <= self.max_s and self.confirmed_s > 0 and self.per_s > 0):
@@ -113,6 +113,13 @@ class Resends(Generic[K]):
                 entry.due = now
                 if not entry.acked:
                     entry.interval = self.policy.first_s
+
+    def next_due(self, key: K) -> float:
+        """When ``key`` is next due (a re-send or its expiry); ``inf`` when not tracked."""
+        entry = self._entries.get(key)
+        if entry is None:
+            return float("inf")
+        return entry.due if entry.deadline is None else min(entry.due, entry.deadline)
 
     def sends(self, key: K) -> int:
         """How many times ``key`` was sent (0: not tracked any more)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import threading
 
 import zenoh
@@ -18,12 +19,21 @@ def _on_transport(event: zenoh.TransportEvent) -> None:
     log.info("session %s: %s %s", verb, transport.whatami, transport.zid)
 
 
+# A router forwards on zenoh's RX runtime, whose workers (one per core by default) block
+# while they push a non-droppable message (a declaration, a BLOCK put) to a peer that is
+# gone without a goodbye (a cut radio link) until its lease is seen to expire: on two
+# cores two such pushes stalled all routing for seconds (eclipse-zenoh/zenoh#1876).
+# More workers than blocked pushes keep it routing; a user's ZENOH_RUNTIME wins.
+RUNTIME = "(rx: (worker_threads: 8))"
+
+
 class Router:
     """A running router; ``close()`` (or leaving the ``with`` block) stops it."""
 
     def __init__(self, profile: Profile) -> None:
         if profile.mode != "router":
             raise ValueError("Router needs a profile in router mode")
+        os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)  # read when the runtime starts
         self.profile = profile
         self.session = open_session(profile)
         self._listener = self.session.info.declare_transport_events_listener(

@@ -35,6 +35,24 @@ def test_a_command_sent_before_its_vehicle_is_there_is_sent_again_when_it_comes(
         client.close()
 
 
+def test_an_unanswered_command_is_sent_again_on_its_timer_alone(router: str) -> None:
+    """No liveliness news at all: the re-send timer brings the answer, also for a
+    command sent when every earlier one had been answered (the thread idle)."""
+    with open_session(client_profile(router)) as zs, open_session(client_profile(router)) as zv:
+        client = Client(zs, "op")
+        endpoint = make_responder(zv, "6")
+        assert client.send("6", "get_position").wait(20).status == "done"
+        endpoint.close()
+        handle = client.send("6", "get_position")
+        with pytest.raises(AckTimeoutError):
+            handle.wait(0.3)
+        endpoint = make_responder(zv, "6")  # no token: only the timer can tell
+        assert handle.wait(20).status == "done"
+        assert handle.sends >= 2
+        endpoint.close()
+        client.close()
+
+
 def test_an_unanswered_command_expires_in_the_client_when_its_ttl_ends(router: str) -> None:
     with open_session(client_profile(router)) as zs:
         client = Client(zs, "op")

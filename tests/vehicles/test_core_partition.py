@@ -75,6 +75,28 @@ def test_a_resend_of_an_ended_command_gets_its_ack_again_even_with_the_link_lost
     assert pair.core.resent_answers == 1
 
 
+def test_a_resend_of_a_refused_command_gets_the_refusal_again_never_a_run() -> None:
+    """Its sender may have re-sent it before the refusal reached it: judged anew once the
+    link is back, it would run after its sender was told it would not."""
+    pair = flying(grace_s=0.0)
+    payload = messages.encode(Command(id="s2", source="vision", args={"channel": 10,
+                                                                     "pwm": 1600}))  # fmt: skip
+    pair.link_up = False
+    pair._effects(pair.core.handle_link_down(pair.t))
+    pair.raw("set_servo", payload)
+    (refused,) = [a for a in pair.acks if a.id == "s2"]
+    assert refused.status == "rejected"
+    assert "autopilot link lost" in refused.detail
+    pair.link_up = True
+    assert pair.run_until(lambda: pair.core.model.link_up, 5.0)
+    pair.raw("set_servo", payload)
+    again = [a for a in pair.acks if a.id == "s2"]
+    assert len(again) == 2
+    assert again[1] is refused  # the same ack, not a new judgement
+    servo = [m for m in pair.to_autopilot if m.get_type() == "COMMAND_LONG" and m.command == 183]
+    assert servo == []
+
+
 def test_a_resend_of_a_running_command_is_not_answered_until_it_ends() -> None:
     pair = flying(grace_s=0.0)
     payload = messages.encode(Command(id="m1", source="vision", priority=10,

@@ -147,8 +147,9 @@ class VehicleCore:
         self.stop_action: stopping.StopAction | None = None
         self._stop_sent_at = 0.0
         self._started_wall = wall  # a command issued before it may have run in a former run
-        # the terminal ack of each (source, id) that ended: a re-send is answered with it
-        self._ended: OrderedDict[tuple[str, str], AckPublish] = OrderedDict()
+        # (fingerprint, terminal ack) of each (source, id) that ended, refusals on admission
+        # included (one life per id): a re-send is answered with that ack, never run anew
+        self._ended: OrderedDict[tuple[str, str], tuple[int, AckPublish]] = OrderedDict()
         self._absent: dict[str, float] = {}  # agents whose liveliness went: when it counts
         self.resent_answers = 0  # terminal acks sent again to a re-send
 
@@ -176,19 +177,21 @@ class VehicleCore:
                 return self._drain()
         req = self._admit(key_name, payload, now, wall, key_expr, attachment)
         if req is not None:
-            effects = self.executor.submit(req, now)
-            if not effects:  # a re-send (or another command under a live one's id)
-                self._answer_again(req.source, req.id)
-            self._apply(effects, now)
+            self._apply(self.executor.submit(req, now), now)
         return self._drain()
 
-    def _answer_again(self, source: str, cmd_id: str) -> None:
-        """A re-send of a command that ended gets its terminal ack again, the same one:
-        its sender missed it (a partition, a router restart)."""
+    def _answered_again(self, source: str, cmd_id: str) -> bool:
+        """A re-send of a command that ended (or was refused) gets its terminal ack again,
+        the same one, and nothing else: its sender missed it (a partition, a router
+        restart), and the command's life is over."""
         ended = self._ended.get((source, cmd_id))
-        if ended is not None and self._may_answer(source):
+        if ended is None or ended[0] != self._fingerprint:
+            return False
+        self.executor.duplicates += 1
+        if self._may_answer(source):
             self.resent_answers += 1
-            self._out.append(ended)
+            self._out.append(ended[1])
+        return True
 
     def _reject(
         self,
@@ -213,8 +216,6 @@ class VehicleCore:
                 self.rejected[counter] += 1
             else:
                 self.executor.duplicates += 1
-                if not self.executor.live(source, cmd_id):
-                    self._answer_again(source, cmd_id)
             return
         self.rejected[counter] += 1
         if not self._may_answer(source):
@@ -227,7 +228,13 @@ class VehicleCore:
             reason = f"{reason} (answered as {cmd_id!r})"
         ack = Ack(id=cmd_id, command=name, status="rejected", vehicle=self.vehicle,
                   source=source, detail=reason)  # fmt: skip
-        self._out.append(AckPublish(ack, enc, key))  # type: ignore[arg-type]
+        out = AckPublish(ack, enc, key)  # type: ignore[arg-type]
+        self._out.append(out)
+        if counter not in AUTH_REFUSALS and source != INTERNAL_SOURCE:
+            # a re-send gets this refusal again: were it judged anew, it might run after
+            # its sender was told it would not (an unproven sender's refusals are not
+            # kept under the ids of the source it claims)
+            self._remember_end((source, cmd_id), out, self._fingerprint)
 
     def _decode(self, key_name: str, payload: bytes) -> tuple[Any, Any] | None:
         """The decoded command and the registered spec of its key, or None (answered)."""
@@ -272,6 +279,8 @@ class VehicleCore:
         policy, refusal = self._authenticate(cmd.source, key_expr, payload, attachment, wall)
         if refusal:
             self._reject(refusal[1], refusal[0], ident, name)
+            return None
+        if self._answered_again(cmd.source, ident[1]):
             return None
         key = self._keys[cmd.source] if policy is not None else None
         if self.closing:
@@ -479,13 +488,13 @@ class VehicleCore:
         out = AckPublish(ack, req.encoding, req.meta.get("key"))  # type: ignore[arg-type]
         self._out.append(out)
         if ack.terminal and not req.meta.get("internal") and not req.meta.get("auto_id"):
-            self._remember_end((req.source, req.id), out)
+            self._remember_end((req.source, req.id), out, req.meta.get("fingerprint", 0))
 
-    def _remember_end(self, ident: tuple[str, str], out: AckPublish) -> None:
+    def _remember_end(self, ident: tuple[str, str], out: AckPublish, fingerprint: int) -> None:
         """The first terminal ack of ``ident`` (its only life), kept for re-sends."""
         if ident in self._ended:
             return  # a later refusal of another command under that id is not its answer
-        self._ended[ident] = out
+        self._ended[ident] = (fingerprint, out)
         if len(self._ended) > self.config.limits.remember_shared_ids:
             self._ended.popitem(last=False)
 
