@@ -54,6 +54,16 @@ def test_what_is_a_breach(m: AutopilotModel, breach: str) -> None:
     assert (breach in found) if breach else found == ""
 
 
+def test_a_home_heard_before_any_position_is_no_breach() -> None:
+    """An agent restarted in flight hears HOME_POSITION before GLOBAL_POSITION_INT: its
+    latitude and longitude are still 0 (thousands of km from home), not a breach."""
+    m = model()
+    m.home_valid, m.home_lat_deg, m.home_lon_deg = True, -35.36, 149.16
+    assert Fence(LIMITS).check(m) == ""
+    m.lat_deg, m.lon_deg, m.position_at = -35.36, 149.16, 1.0
+    assert Fence(LIMITS).check(m) == ""
+
+
 def test_a_breach_is_reported_once_until_back_inside_or_past_the_backup_fence() -> None:
     fence = Fence(LIMITS)
     assert "above the ceiling" in fence.check(model(alt=22.0))

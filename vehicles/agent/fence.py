@@ -41,7 +41,9 @@ FENCED_MODES = frozenset({mav.CopterMode.GUIDED, mav.CopterMode.AUTO})
 
 
 def distance_from_home(m: AutopilotModel) -> float:
-    if not m.home_valid:
+    # no global position yet (an agent restarted in flight hears HOME_POSITION first):
+    # its latitude 0, longitude 0 is no place to measure from
+    if not m.home_valid or m.position_at is None:
         return math.hypot(m.north_m, m.east_m)
     return math.hypot(*latlon_to_offset(m.home_lat_deg, m.home_lon_deg, m.lat_deg, m.lon_deg))
 

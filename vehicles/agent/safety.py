@@ -34,8 +34,9 @@ def _speed(speed: float, limits: Safety) -> str:
 
 
 def _home_offset(m: AutopilotModel) -> tuple[float, float]:
-    """North/east of the vehicle from home (LOCAL_NED's origin may differ from home)."""
-    if not m.home_valid:
+    """North/east of the vehicle from home (LOCAL_NED's origin may differ from home; no
+    global position yet, its latitude 0 is nowhere: LOCAL_NED it is)."""
+    if not m.home_valid or m.position_at is None:
         return m.north_m, m.east_m
     return latlon_to_offset(m.home_lat_deg, m.home_lon_deg, m.lat_deg, m.lon_deg)
 
