@@ -28,12 +28,19 @@ class ChildError(FabricError):
 
 
 class Child:
-    def __init__(self, argv: Sequence[str], *, stdin: bool = False, name: str = "") -> None:
+    def __init__(
+        self,
+        argv: Sequence[str],
+        *,
+        stdin: bool = False,
+        name: str = "",
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.argv = list(argv)
         self.name = name or " ".join(self.argv[3:5])
         self.lines: list[str] = []
         self._new: queue.SimpleQueue[str] = queue.SimpleQueue()
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         self.popen = subprocess.Popen(
             self.argv,
             stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,

@@ -13,12 +13,13 @@ come, so a log survives the simulator's restart and a reader sees them at once.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections import Counter
 from pathlib import Path
 from typing import Any, TextIO
 
-Execution = tuple[int, int, tuple[float, ...]]  # (sysid, command, parameters)
+Execution = tuple[int, int, tuple[float, ...]]  # (sysid, command, parameters; NaN as -0.0)
 
 
 def _record(sysid: int, msg: Any, at: float) -> dict[str, Any]:
@@ -76,7 +77,11 @@ def executions(records: list[dict[str, Any]]) -> Counter[Execution]:
     """How many times each (sysid, command, parameters) was executed: its first
     transmissions (a retry repeats a transmission, it is not another execution)."""
     return Counter(
-        (int(r["sysid"]), int(r["command"]), tuple(r["params"]))
+        (int(r["sysid"]), int(r["command"]), tuple(_param(p) for p in r["params"]))
         for r in records
         if r["confirmation"] == 0
     )
+
+
+def _param(value: float) -> float:
+    return -0.0 if math.isnan(value) else value  # NaN (unset) never equals itself: a key
