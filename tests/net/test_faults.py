@@ -19,7 +19,14 @@ import pytest
 from vehicles.bench import faults
 from vehicles.bench.farm import Farm, wait_until
 from vehicles.bench.faults import Fault
-from vehicles.bench.invariants import Journals, Outcome, check, settle, telemetry_back
+from vehicles.bench.invariants import (
+    Journals,
+    Outcome,
+    check,
+    liveliness_back,
+    settle,
+    telemetry_back,
+)
 
 pytestmark = pytest.mark.integration
 SETTLE_S = 45.0  # a command's TTL (10 s), its re-sends, and a loaded machine
@@ -30,6 +37,7 @@ def checked(farm: Farm, since: float, fault: Fault) -> Outcome:
     """The invariants over the commands issued from ``since`` to the fault's end."""
     assert settle(farm, since, fault.ended, SETTLE_S), "commands still without an ack"
     assert telemetry_back(farm, fault.healed, 30.0), "telemetry did not come back"
+    assert liveliness_back(farm, 30.0), "liveliness did not come back"
     outcome = check(farm, since, fault.ended, fault.healed)
     assert outcome.violations() == []
     assert outcome.commands > 0

@@ -52,7 +52,7 @@ def link_down(farm: Farm, vehicle: str = "1", seconds: float = 2.0) -> Fault:
 
 def router_kill(farm: Farm, down_s: float = 1.0) -> Fault:
     """The ground router killed (SIGKILL) and started again ``down_s`` later."""
-    fault = Fault("ground router kill -9", f"restarted after {down_s:g} s", time.time())
+    fault = Fault("ground router kill -9", f"restarted after {down_s:.1f} s", time.time())
     farm.kill("router-ground")
     time.sleep(down_s)
     farm.start_router("ground")  # returns once it listens
@@ -62,7 +62,7 @@ def router_kill(farm: Farm, down_s: float = 1.0) -> Fault:
 def field_router_lost(farm: Farm, down_s: float = 3.0) -> Fault:
     """The field router killed while the ground router stays: its clients fail over to
     the ground router at once (``healed`` is the loss itself); it comes back later."""
-    fault = Fault("field router lost", f"back after {down_s:g} s", time.time())
+    fault = Fault("field router lost", f"back after {down_s:.1f} s", time.time())
     farm.kill("router-field")
     fault.healed = time.time()
     time.sleep(down_s)
@@ -76,7 +76,7 @@ def pi_reboot(farm: Farm, vehicle: str = "1", down_s: float = 2.0) -> Fault:
     its mission agent as a supervisor restarts one (it waits for a start_mission). The
     autopilot, a board of its own, flies on; so does the radio."""
     host = VEHICLES[vehicle]
-    fault = Fault("pi reboot", f"{host}, up again after {down_s:g} s", time.time())
+    fault = Fault("pi reboot", f"{host}, up again after {down_s:.1f} s", time.time())
     for role in PI_ROLES:
         if f"{role}-{vehicle}" in farm.procs:
             farm.kill(f"{role}-{vehicle}")
@@ -96,7 +96,7 @@ def lossy_link(farm: Farm, seconds: float = 8.0, impairment: dict[str, float] | 
     """Pi 2's radio slow and lossy (delay, jitter, stalls, cuts) for ``seconds``."""
     imp = impairment or RADIO_LOSSY
     detail = ", ".join(f"{k} {v:g}" for k, v in imp.items())
-    fault = Fault("slow lossy link", f"pi2 for {seconds:g} s: {detail}", time.time())
+    fault = Fault("slow lossy link", f"pi2 for {seconds:.1f} s: {detail}", time.time())
     farm.set_radio(imp)
     try:
         time.sleep(seconds)
@@ -109,7 +109,7 @@ def partition(farm: Farm, seconds: float = 3.0) -> Fault:
     """The vision host cut off from Pi 1 but not from Pi 2: the field segment (the field
     router and Pi 1) split from the ground segment for ``seconds`` (zenoh's mesh would
     route around any cut that leaves a path, so the cut is the whole segment)."""
-    fault = Fault("partition", f"vision (and ground) from pi1 for {seconds:g} s", time.time())
+    fault = Fault("partition", f"vision (and ground) from pi1 for {seconds:.1f} s", time.time())
     pairs = [(a, b) for a in FIELD_SEGMENT for b in HOSTS if b not in FIELD_SEGMENT]
     for a, b in pairs:
         farm.net.block(a, b)
@@ -123,7 +123,7 @@ def partition(farm: Farm, seconds: float = 3.0) -> Fault:
 
 def sigstop(farm: Farm, vehicle: str = "1", seconds: float = 5.0) -> Fault:
     """A vehicle agent stalled (SIGSTOP) for ``seconds``, then resumed (SIGCONT)."""
-    fault = Fault("vehicle agent stopped", f"vehicle {vehicle} for {seconds:g} s", time.time())
+    fault = Fault("vehicle agent stopped", f"vehicle {vehicle} for {seconds:.1f} s", time.time())
     farm.signal(f"vehicle-{vehicle}", signal.SIGSTOP)
     try:
         time.sleep(seconds)

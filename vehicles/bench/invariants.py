@@ -9,7 +9,8 @@
 - *No reading lost*: every NDVI reading the ground station saw published (an agent
   publishes a reading only once it is committed) is in its Pi's database.
 - *Telemetry back*: per vehicle, from the heal to the first position the ground station
-  got after it (the end of the gap around the heal; 0 when it never stopped).
+  got after it (the end of the gap around the heal; 0 when it never stopped); and every
+  vehicle's and standing agent's liveliness token seen online again.
 - *No process died*: none exited without being told to, none printed a traceback.
 """
 
@@ -68,6 +69,7 @@ class Outcome:
     readings: int = 0
     readings_lost: list[str] = field(default_factory=list)
     recovery_s: dict[str, float | None] = field(default_factory=dict)
+    offline: list[str] = field(default_factory=list)  # tokens not back
     died: list[str] = field(default_factory=list)
 
     def violations(self) -> list[str]:
@@ -78,6 +80,7 @@ class Outcome:
         out += [f"acked done, never executed: {c}" for c in self.done_unexecuted]
         out += [f"reading stored and published, missing: {r}" for r in self.readings_lost]
         out += [f"telemetry of {v} not back" for v, s in self.recovery_s.items() if s is None]
+        out += [f"liveliness of {name} not back" for name in self.offline]
         return out + [f"process died: {d}" for d in self.died]
 
     @property
@@ -151,6 +154,21 @@ def telemetry_back(farm: Farm, heal_at: float, timeout_s: float) -> bool:
     return wait_until(back, timeout_s, 0.25)
 
 
+def standing(journals: Journals) -> list[str]:
+    """The vehicles and standing agents (NDVI, the vision host's) whose liveliness the
+    ground station last saw go (a mission agent comes and goes with its missions)."""
+    last: dict[str, bool] = {}
+    for r in journals.ground("alive"):
+        last[r["name"]] = r["online"]
+    wanted = [*VEHICLES, *(f"ndvi-{v}" for v in VEHICLES), "vision"]
+    return [name for name in wanted if not last.get(name, False)]
+
+
+def liveliness_back(farm: Farm, timeout_s: float) -> bool:
+    journals = Journals(farm)
+    return wait_until(lambda: not standing(journals), timeout_s, 0.25)
+
+
 def recovery(journals: Journals, heal_at: float) -> dict[str, float | None]:
     """Per vehicle: seconds from ``heal_at`` to its first position after it (None: none)."""
     gaps = journals.ground("gap")
@@ -200,5 +218,6 @@ def check(farm: Farm, since: float, until: float | None = None,
         out.readings_lost += [f"vehicle {vid} seq {s}" for s in sorted(published - stored)]
     if heal_at is not None:
         out.recovery_s = recovery(journals, heal_at)
+        out.offline = standing(journals)
     out.died = farm.died()
     return out

@@ -11,9 +11,11 @@ counted in ``ended``.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import Counter
 
+from fabric.errors import FabricError
 from vehicles.bench.farm import VEHICLES, Farm
 from vehicles.bench.invariants import Journals
 
@@ -58,3 +60,26 @@ class MissionKeeper:
 
     def _rtl_due(self, vid: str) -> bool:
         return time.monotonic() - self._rtl_at.get(vid, -RTL_AGAIN_S) >= RTL_AGAIN_S
+
+
+class KeeperThread(threading.Thread):
+    """A :class:`MissionKeeper` polled every ``period_s`` on its own thread until
+    ``stop`` is set; a mission agent that would not start is noted in ``errors``."""
+
+    def __init__(self, farm: Farm, period_s: float = 1.0) -> None:
+        super().__init__(daemon=True, name="mission-keeper")
+        self.keeper = MissionKeeper(farm, Journals(farm))
+        self.period_s = period_s
+        self.stop = threading.Event()
+        self.errors: list[str] = []
+
+    def run(self) -> None:
+        while not self.stop.wait(self.period_s):
+            try:
+                self.keeper.poll()
+            except FabricError as exc:
+                self.errors.append(str(exc))
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=30)
