@@ -30,6 +30,7 @@ arm_wait_s = 30.0
 log_path = "{log}"
 [controller_loss]
 rtl_after_s = 1.0
+grace_s = 0.0  # the failsafe itself is under test: a loss counts at once
 [authority]
 anonymous = true
 [authority.sources.operator]
@@ -125,7 +126,9 @@ def test_a_forged_signature_is_rejected_and_its_unsigned_refusal_ignored(rig: Ri
         ack = acks.get(timeout=10)
         assert ack.status == "rejected"
         assert ack.detail == "the signature of 'croprow-1' does not verify"
-        assert forger.forged_acks == 1  # the vehicle could not sign a refusal for it
+        # the vehicle could not sign a refusal for it (the client, unanswered, sent it again
+        # meanwhile: each refusal ignored the same way)
+        assert forger.forged_acks >= 1
         assert rig.state(zs).rejected.get("signature", 0) >= 1
         sub.undeclare()  # type: ignore[attr-defined]
     assert not rig.log.exists() or "forged" not in rig.log.read_text()

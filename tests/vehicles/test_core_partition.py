@@ -29,15 +29,45 @@ def vehicle_commands(pair: Pair) -> list[str]:
 
 def test_a_liveliness_loss_shorter_than_the_grace_changes_nothing() -> None:
     pair = flying(grace_s=5.0)
-    moving = pair.send("move_by", {"forward_m": 30.0}, source="vision", priority=10)
+    moving = pair.send("move_by", {"forward_m": 30.0}, source="vision", priority=10,
+                       id="m1")  # fmt: skip
     pair.run(1.0)
     pair._effects(pair.core.handle_agent("vision", False, pair.t))  # a router restart
     pair.run(3.0)
     pair._effects(pair.core.handle_agent("vision", True, pair.t))  # back within the grace
-    pair.run(10.0)
+    pair.run(0.5)
+    pair.send("move_by", {"forward_m": 30.0}, source="vision", priority=10, id="m1")
+    pair.run(10.0)  # (its client re-sent what it had in flight on seeing the vehicle again)
     assert vehicle_commands(pair) == []  # no hold, no RTL
     assert pair.wait_terminal(moving, 60.0).status == "done"
     assert pair.sim.ctl.mode == CopterMode.GUIDED
+
+
+def test_a_controller_back_within_the_grace_but_silent_is_lost_a_grace_later() -> None:
+    """A token back may be another process under the name (a mission agent restarted by
+    its supervisor waits for a start): in charge, it must show itself by a command."""
+    pair = flying(grace_s=5.0, rtl_after_s=4.0)
+    pair.send("move_by", {"forward_m": 60.0}, source="vision", priority=10)
+    pair.run(1.0)
+    pair._effects(pair.core.handle_agent("vision", False, pair.t))  # killed
+    pair.run(2.0)
+    back = pair.t
+    pair._effects(pair.core.handle_agent("vision", True, pair.t))  # restarted, waiting
+    assert pair.run_until(lambda: "hold" in vehicle_commands(pair), 10.0)
+    assert pair.t - back == pytest.approx(5.0, abs=0.1)
+    failed = [a for a in pair.of("vision") if a.status == "failed"]
+    assert "came back but sent nothing for 5 s" in failed[0].detail
+
+
+def test_a_source_not_in_charge_coming_back_is_not_on_probation() -> None:
+    pair = flying(grace_s=5.0)
+    assert pair.command("get_position", source="ndvi").status == "done"
+    pair._effects(pair.core.handle_agent("ndvi", False, pair.t))
+    pair.run(1.0)
+    pair._effects(pair.core.handle_agent("ndvi", True, pair.t))
+    pair.run(12.0)
+    assert vehicle_commands(pair) == []
+    assert pair.core.absences.next_deadline() is None
 
 
 def test_a_liveliness_loss_counts_after_the_grace_then_hold_and_rtl() -> None:

@@ -32,6 +32,7 @@ from fabric.errors import DecodeError, InvalidKeyError
 from fabric.messages import Ack, Status, VehicleState
 from vehicles import mavlink as mav
 from vehicles.agent import router, safety, stopping
+from vehicles.agent.absence import SILENT, Absences
 from vehicles.agent.commands.start import SHARED_KEY as MISSION_START
 from vehicles.agent.config import SourcePolicy, VehicleConfig
 from vehicles.agent.executor import (
@@ -150,7 +151,7 @@ class VehicleCore:
         # (fingerprint, terminal ack) of each (source, id) that ended, refusals on admission
         # included (one life per id): a re-send is answered with that ack, never run anew
         self._ended: OrderedDict[tuple[str, str], tuple[int, AckPublish]] = OrderedDict()
-        self._absent: dict[str, float] = {}  # agents whose liveliness went: when it counts
+        self.absences = Absences(config.controller_loss.grace_s)  # tokens gone, and back
         self.resent_answers = 0  # terminal acks sent again to a re-send
 
     # --- commands ----------------------------------------------------------------------
@@ -280,6 +281,7 @@ class VehicleCore:
         if refusal:
             self._reject(refusal[1], refusal[0], ident, name)
             return None
+        self.absences.heard(cmd.source)
         if self._answered_again(cmd.source, ident[1]):
             return None
         key = self._keys[cmd.source] if policy is not None else None
@@ -614,8 +616,8 @@ class VehicleCore:
         self._apply(self.executor.tick(now), now)
         self._poll_flows(now)
         self._check_fence(now)
-        if self._absent:
-            self._absences(now)
+        for name, why in self.absences.due(now):
+            self._agent_lost(name, why, now)
         self._controller_timers(now)
         self._periodic(now)
         return self._drain()
@@ -754,24 +756,28 @@ class VehicleCore:
         short partition drops every token at once, and they come back within a second."""
         self._now = now
         if online:
-            self._absent.pop(name, None)
-        elif self.config.controller_loss.grace_s > 0:
-            self._absent.setdefault(name, now + self.config.controller_loss.grace_s)
-        else:
+            holder = self.executor.holder(now)
+            in_charge = self.executor.commander == name or (
+                holder is not None and holder.source == name
+            )
+            self.absences.back(name, now, in_charge)
+        elif self.absences.lost(name, now):
             self._apply(self.executor.source_gone(name, now), now)
         return self._drain()
 
-    def _absences(self, now: float) -> None:
-        """Agents gone for longer than the grace: now they are lost."""
-        for name, due in list(self._absent.items()):
-            if now >= due:
-                del self._absent[name]
-                grace = self.config.controller_loss.grace_s
-                reason = f"{name} holding motion control went offline ({grace:g} s ago)"
-                if self.executor.commander == name and self.executor.holder(now) is None:
-                    reason = (f"{name}, in control since its last motion command, went "
-                              f"offline ({grace:g} s ago)")  # fmt: skip
-                self._apply(self.executor.source_gone(name, now, reason), now)
+    def _agent_lost(self, name: str, why: str, now: float) -> None:
+        """``name``'s loss counts now (``vehicles.agent.absence``): gone, or back silent."""
+        grace = self.config.controller_loss.grace_s
+        leased = self.executor.holder(now)
+        if leased is not None and leased.source == name:
+            who = f"{name} holding motion control"
+        else:
+            who = f"{name}, in control since its last motion command,"
+        if why == SILENT:
+            reason = f"{who} came back but sent nothing for {grace:g} s (a restarted agent?)"
+        else:
+            reason = f"{who} went offline ({grace:g} s ago)"
+        self._apply(self.executor.source_gone(name, now, reason), now)
 
     def handle_stop(self, now: float) -> list[Effect]:
         """The agent is stopping: no command is taken from now on, every command ends,
@@ -842,7 +848,8 @@ class VehicleCore:
         times += [d for r in self.flows.values() if (d := r.next_deadline()) is not None]
         if self._rtl_at is not None:
             times.append(self._rtl_at)
-        times += self._absent.values()
+        if (t := self.absences.next_deadline()) is not None:
+            times.append(t)
         if self.model.heard_at is not None:
             times.append(self.model.heard_at + LINK_TIMEOUT_S)
         return min(times)

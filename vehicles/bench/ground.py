@@ -27,7 +27,7 @@ from fabric import keys, messages, session
 from fabric.client import Client
 from fabric.discovery import Directory
 from fabric.errors import DecodeError, FabricError
-from fabric.messages import Ack, NdviReading, Status, Telemetry
+from fabric.messages import NdviReading, Status, Telemetry
 from vehicles.bench.journal import Journal, serve
 
 GAP_S = 0.5  # position comes at 10 Hz: a silence this long is a gap
@@ -85,9 +85,12 @@ class Ground:
     def _on_alive(self, kind: str, name: str, online: bool) -> None:
         self.journal.write(e="alive", kind=kind, name=name, online=online)
 
-    def order(self, vehicle: str, name: str, args: dict[str, Any]) -> Ack | None:
+    def order(self, vehicle: str, name: str, args: dict[str, Any]) -> None:
+        """Send it; its terminal ack is printed when it comes (an RTL's, once landed)."""
         handle = self.client.send(vehicle, name, args, ttl_s=ORDER_TTL_S)
-        return handle.wait(ORDER_TTL_S + 30.0)
+        handle.add_done_callback(
+            lambda ack: print(f"ack {vehicle} {name} {ack.status} {ack.detail}", flush=True)
+        )
 
 
 def _stdin(ground: Ground, stop: threading.Event) -> None:
@@ -99,12 +102,9 @@ def _stdin(ground: Ground, stop: threading.Event) -> None:
             print(f"ground: unknown line {line.strip()!r}", flush=True)
             continue
         try:
-            ack = ground.order(words[1], words[2], json.loads(words[3]) if len(words) > 3 else {})
+            ground.order(words[1], words[2], json.loads(words[3]) if len(words) > 3 else {})
         except (FabricError, ValueError) as exc:
             print(f"ack {words[1]} {words[2]} error {exc}", flush=True)
-            continue
-        if ack is not None:
-            print(f"ack {words[1]} {words[2]} {ack.status} {ack.detail}", flush=True)
     stop.set()
 
 
