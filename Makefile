@@ -25,6 +25,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 -m "not slow"
 
+# the long runs too (tests marked slow: a 60 s link down, a chaos run)
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import itertools
 import logging
-from collections import Counter
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,6 +32,7 @@ from fabric.errors import DecodeError, InvalidKeyError
 from fabric.messages import Ack, Status, VehicleState
 from vehicles import mavlink as mav
 from vehicles.agent import acks, router, safety, stopping
+from vehicles.agent.absence import SILENT, Absences
 from vehicles.agent.commands.start import SHARED_KEY as MISSION_START
 from vehicles.agent.config import SourcePolicy, VehicleConfig
 from vehicles.agent.executor import (
@@ -147,6 +148,12 @@ class VehicleCore:
         self.closing = False  # the agent is stopping: no command is taken any more
         self.stop_action: stopping.StopAction | None = None
         self._stop_sent_at = 0.0
+        self._started_wall = wall  # a command issued before it may have run in a former run
+        # (fingerprint, terminal ack) of each (source, id) that ended, refusals on admission
+        # included (one life per id): a re-send is answered with that ack, never run anew
+        self._ended: OrderedDict[tuple[str, str], tuple[int, AckPublish]] = OrderedDict()
+        self.absences = Absences(config.controller_loss.grace_s)  # tokens gone, and back
+        self.resent_answers = 0  # terminal acks sent again to a re-send
 
     # --- commands ----------------------------------------------------------------------
 
@@ -174,6 +181,19 @@ class VehicleCore:
         if req is not None:
             self._apply(self.executor.submit(req, now), now)
         return self._drain()
+
+    def _answered_again(self, source: str, cmd_id: str) -> bool:
+        """A re-send of a command that ended (or was refused) gets its terminal ack again,
+        the same one, and nothing else: its sender missed it (a partition, a router
+        restart), and the command's life is over."""
+        ended = self._ended.get((source, cmd_id))
+        if ended is None or ended[0] != self._fingerprint:
+            return False
+        self.executor.duplicates += 1
+        if self._may_answer(source):
+            self.resent_answers += 1
+            self._out.append(ended[1])
+        return True
 
     def _reject(
         self,
@@ -210,8 +230,14 @@ class VehicleCore:
             reason = f"{reason} (answered as {cmd_id!r})"
         ack = Ack(id=cmd_id, command=name, status="rejected", vehicle=self.vehicle,
                   source=source, detail=reason)  # fmt: skip
-        self._out.append(AckPublish(ack, enc, key))  # type: ignore[arg-type]
+        out = AckPublish(ack, enc, key)  # type: ignore[arg-type]
+        self._out.append(out)
         self._acks_out += 1
+        if counter not in AUTH_REFUSALS and source != INTERNAL_SOURCE:
+            # a re-send gets this refusal again: were it judged anew, it might run after
+            # its sender was told it would not (an unproven sender's refusals are not
+            # kept under the ids of the source it claims)
+            self._remember_end((source, cmd_id), out, self._fingerprint)
 
     def _decode(self, key_name: str, payload: bytes) -> tuple[Any, Any] | None:
         """The decoded command and the registered spec of its key, or None (answered)."""
@@ -257,6 +283,9 @@ class VehicleCore:
         if refusal:
             self._reject(refusal[1], refusal[0], ident, name)
             return None
+        self.absences.heard(cmd.source)
+        if self._answered_again(cmd.source, ident[1]):
+            return None
         key = self._keys[cmd.source] if policy is not None else None
         if self.closing:
             self._reject("the vehicle agent is shutting down", "stopping", ident, name, key)
@@ -289,6 +318,11 @@ class VehicleCore:
         if cmd.ttl_s is not None:
             age = max(0.0, wall - cmd.issued_at) if cmd.issued_at is not None else 0.0
             expires = now + cmd.ttl_s - age
+        if (expires is None or expires > now) and (
+            reason := self._before_start(cmd.issued_at, wall)
+        ):
+            self._reject(reason, "before_start", ident, name, key)
+            return None
         gcs = policy is not None and (policy.gcs or cmd.source in self._gcs_names)
         priority = self._priority(cmd.priority, spec.kind != "plain", gcs, now)
         meta: dict[str, Any] = {"checked": self._model_version, "fingerprint": self._fingerprint}
@@ -298,6 +332,17 @@ class VehicleCore:
             meta["auto_id"] = True
         return Request(ident[1], cmd.source, name, args, priority, spec.kind,
                        decoded.encoding, now, expires, meta)  # fmt: skip
+
+    def _before_start(self, issued_at: float | None, wall: float) -> str:
+        """Why a command issued before this agent started is not run ("" when it may be):
+        the agent's run before this one may have executed it (its ack lost), and a re-send
+        must never run twice. A clock set back since the start turns the check off."""
+        started = self._started_wall
+        if issued_at is None or not issued_at < started <= wall:
+            return ""
+        return (f"issued {started - issued_at:.1f} s before this vehicle agent started: its "
+                "run before may have executed it, and a command never runs twice (or the "
+                "sender's clock is behind)")  # fmt: skip
 
     def _refuse_undecoded(self, reason: str, counter: str, payload: bytes, key_name: str) -> None:
         """A command that did not decode: answered when its source can be read, counted."""
@@ -444,8 +489,19 @@ class VehicleCore:
             self._fence_hold_ended(eff.status)
         ack = Ack(id=req.id, command=req.name, status=eff.status, vehicle=self.vehicle,
                   source=req.source, detail=eff.detail, result=eff.result)  # fmt: skip
-        self._out.append(AckPublish(ack, req.encoding, req.meta.get("key")))  # type: ignore[arg-type]
+        out = AckPublish(ack, req.encoding, req.meta.get("key"))  # type: ignore[arg-type]
+        self._out.append(out)
         self._acks_out += 1
+        if ack.terminal and not req.meta.get("internal") and not req.meta.get("auto_id"):
+            self._remember_end((req.source, req.id), out, req.meta.get("fingerprint", 0))
+
+    def _remember_end(self, ident: tuple[str, str], out: AckPublish, fingerprint: int) -> None:
+        """The first terminal ack of ``ident`` (its only life), kept for re-sends."""
+        if ident in self._ended:
+            return  # a later refusal of another command under that id is not its answer
+        self._ended[ident] = (fingerprint, out)
+        if len(self._ended) > self.config.limits.remember_shared_ids:
+            self._ended.popitem(last=False)
 
     def _start(self, req: Request, now: float) -> None:
         spec = self.registry.get(req.name)
@@ -563,6 +619,8 @@ class VehicleCore:
         self._apply(self.executor.tick(now), now)
         self._poll_flows(now)
         self._check_fence(now)
+        for name, why in self.absences.due(now):
+            self._agent_lost(name, why, now)
         self._controller_timers(now)
         self._periodic(now)
         return self._drain()
@@ -696,11 +754,33 @@ class VehicleCore:
         return self._drain()
 
     def handle_agent(self, name: str, online: bool, now: float) -> list[Effect]:
-        """Liveliness of ``agents/<name>/alive`` changed."""
+        """Liveliness of ``agents/<name>/alive`` changed. A loss counts after
+        ``controller_loss.grace_s`` (as ArduPilot's FS_GCS_TIMEOUT): a router restart or a
+        short partition drops every token at once, and they come back within a second."""
         self._now = now
-        if not online:
+        if online:
+            holder = self.executor.holder(now)
+            in_charge = self.executor.commander == name or (
+                holder is not None and holder.source == name
+            )
+            self.absences.back(name, now, in_charge)
+        elif self.absences.lost(name, now):
             self._apply(self.executor.source_gone(name, now), now)
         return self._drain()
+
+    def _agent_lost(self, name: str, why: str, now: float) -> None:
+        """``name``'s loss counts now (``vehicles.agent.absence``): gone, or back silent."""
+        grace = self.config.controller_loss.grace_s
+        leased = self.executor.holder(now)
+        if leased is not None and leased.source == name:
+            who = f"{name} holding motion control"
+        else:
+            who = f"{name}, in control since its last motion command,"
+        if why == SILENT:
+            reason = f"{who} came back but sent nothing for {grace:g} s (a restarted agent?)"
+        else:
+            reason = f"{who} went offline ({grace:g} s ago)"
+        self._apply(self.executor.source_gone(name, now, reason), now)
 
     def handle_stop(self, now: float) -> list[Effect]:
         """The agent is stopping: no command is taken from now on, every command ends,
@@ -771,6 +851,8 @@ class VehicleCore:
         times += [d for r in self.flows.values() if (d := r.next_deadline()) is not None]
         if self._rtl_at is not None:
             times.append(self._rtl_at)
+        if (t := self.absences.next_deadline()) is not None:
+            times.append(t)
         if self.model.heard_at is not None:
             times.append(self.model.heard_at + LINK_TIMEOUT_S)
         return min(times)
