@@ -188,12 +188,13 @@ def _print(report: Report, args: argparse.Namespace) -> None:
                   for i, r in enumerate(report.rows)]))  # fmt: skip
     print()
     flown, early = report.missions.get(0, 0), report.missions.get(3, 0)
+    failed = sum(report.missions.values()) - flown - early
     print(render(["faults injected", "commands sent", "exactly-once violations",
                   "readings lost", "worst recovery s", "recoveries > 2 s", "processes died",
                   "missions"],
                  [[s["faults"], s["commands"], s["exactly_once_violations"],
                    f"{s['readings_lost']} of {s['readings']}", s["worst_recovery_s"],
                    s["recoveries_over_2s"], s["processes_died"],
-                   f"{flown} flown, {early} ended early"]]))  # fmt: skip
+                   f"{flown} flown, {early} ended early, {failed} failed"]]))  # fmt: skip
     for line in report.violations():
         print(f"violation: {line}")

@@ -46,6 +46,9 @@ READY = {"router": "listening on", "sim": "^ready", "vehicle": "ready in fleet",
          "circle": "ready: vehicle", "ndvi": "ready: vehicle", "relay": "relay ready",
          "commander": "commander ready", "ground": "ground ready"}  # fmt: skip
 START_TIMEOUT_S = 90.0  # a loaded 2-core machine starts a dozen Python processes slowly
+# a battery for hours of missions (the default 3300 mAh ran flat in 10 minutes at speedup
+# 2, and a low battery refuses to arm: the fleet would stop flying, not the faults)
+BATTERY_MAH = 100_000
 
 
 @dataclass(frozen=True)
@@ -170,6 +173,7 @@ class Farm:
         home = f"-35.363262,{149.165237 + 0.0004 * (int(vid) - 1):.6f},584"  # 36 m apart
         return self.spawn(f"sim-{vid}", host, [*UAV, "sim", "--count", "1", "--speedup",
                           f"{self.spec.speedup:g}", f"--home={home}", "--ekf-delay", "2",
+                          "--battery-mah", str(BATTERY_MAH),
                           "--seed", str(self.spec.seed), "--command-log",
                           str(self.path(f"commands-{vid}.jsonl")), "--camera-hz",
                           f"{self.spec.camera_hz:g}", "--cameras", "nir", "--ids", vid,
