@@ -147,7 +147,9 @@ class ConflictWatch:
         try:
             self.session.get(
                 keys.state(self.vehicle),
-                zenoh.handlers.Callback(self._reply, self._done),
+                # on zenoh's thread (both are short): an indirect handler starts a thread
+                # per query, which a process serving many vehicles cannot afford
+                zenoh.handlers.Callback(self._reply, self._done, indirect=False),
                 target=zenoh.QueryTarget.ALL,
                 consolidation=zenoh.ConsolidationMode.NONE,
                 timeout=QUERY_TIMEOUT_S,

@@ -1,4 +1,5 @@
-"""`uav vehicle`: run the vehicle agent beside one flight controller."""
+"""`uav vehicle`: run the vehicle agent beside one flight controller, or for many
+vehicles in one process (``--ids``, or a config listing them: :mod:`vehicles.agent.roster`)."""
 
 from __future__ import annotations
 
@@ -18,8 +19,15 @@ def add_parser(sub: Any) -> None:
     )
     parser.add_argument("--id", help="vehicle id, e.g. 1 (or `id` in the config file)")
     parser.add_argument(
+        "--ids", metavar="IDS",
+        help="many vehicles in this process: 1-50, 1,3,7-9 or alpha,bravo (or `ids` or "
+        "[[vehicle]] tables in the config file); give --autopilot a +STEP",
+    )  # fmt: skip
+    parser.add_argument(
         "--autopilot",
-        help="serial:/dev/ttyACM0:57600 | tcp:HOST:PORT | udp:HOST:PORT (tcp:127.0.0.1:5760)",
+        help="serial:/dev/ttyACM0:57600 | tcp:HOST:PORT | udp:HOST:PORT (tcp:127.0.0.1:5760); "
+        "with --ids, PORT+STEP: vehicle k on PORT + (k - first id) * STEP "
+        "(tcp:127.0.0.1:5760+10, SITL's instances)",
     )
     parser.add_argument("--config", help="TOML or JSON config file; flags override it")
     parser.add_argument("--system-id", type=int, help="MAVLink system id (default: learn it)")
@@ -61,12 +69,14 @@ def _fleet(args: argparse.Namespace, configured: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    import msgspec  # noqa: PLC0415 - keep `uav --help` light
-
-    from vehicles.agent import config as vconfig  # noqa: PLC0415
+    from vehicles.agent import config as vconfig  # noqa: PLC0415 - keep `uav --help` light
     from vehicles.agent.link import LinkError  # noqa: PLC0415
     from vehicles.agent.shell import VehicleAgent  # noqa: PLC0415
 
+    if args.id and args.ids:
+        raise ConfigError("give --id (one vehicle) or --ids (several), not both")
+    if args.ids or _lists_vehicles(args.config):
+        return _run_many(args)
     try:
         key_file = str(Path(args.mavlink_key).resolve()) if args.mavlink_key else None
         cfg = vconfig.load(args.config, id=args.id, autopilot=args.autopilot,
@@ -76,11 +86,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(str(exc)) from None
     if args.gcs:
         cfg = vconfig.replace(cfg, gcs=[*cfg.gcs, *args.gcs])
-    if args.plugin:
-        cfg = vconfig.replace(cfg, plugins=[*cfg.plugins, *args.plugin])
-    if args.mavlink_fabric:
-        fabric = msgspec.structs.replace(cfg.mavlink_fabric, mode=args.mavlink_fabric)
-        cfg = vconfig.replace(cfg, mavlink_fabric=fabric)
+    cfg = _with_flags(cfg, args)
     if not cfg.id:
         raise ConfigError("the vehicle needs an id: --id ID or `id` in --config")
     profile = dataclasses.replace(session.profile_from_args(args), fleet=_fleet(args, cfg.fleet))
@@ -97,6 +103,70 @@ def run(args: argparse.Namespace) -> int:
               flush=True)  # fmt: skip
         agent.run()
     return 0
+
+
+def _with_flags(cfg: Any, args: argparse.Namespace) -> Any:
+    """``--plugin`` and ``--mavlink-fabric`` over the config."""
+    import msgspec  # noqa: PLC0415
+
+    from vehicles.agent import config as vconfig  # noqa: PLC0415
+
+    if args.plugin:
+        cfg = vconfig.replace(cfg, plugins=[*cfg.plugins, *args.plugin])
+    if args.mavlink_fabric:
+        fabric = msgspec.structs.replace(cfg.mavlink_fabric, mode=args.mavlink_fabric)
+        cfg = vconfig.replace(cfg, mavlink_fabric=fabric)
+    return cfg
+
+
+def _lists_vehicles(path: str | None) -> bool:
+    from vehicles.agent import config as vconfig  # noqa: PLC0415
+    from vehicles.agent import roster  # noqa: PLC0415
+
+    if not path:
+        return False
+    try:
+        return roster.lists_vehicles(vconfig.settings(path))
+    except vconfig.ConfigFileError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _run_many(args: argparse.Namespace) -> int:
+    """Every vehicle of ``--ids`` or the config file in this process (one session)."""
+    from vehicles.agent import config as vconfig  # noqa: PLC0415
+    from vehicles.agent import roster, swarm  # noqa: PLC0415
+    from vehicles.agent.link import LinkError  # noqa: PLC0415
+
+    key_file = str(Path(args.mavlink_key).resolve()) if args.mavlink_key else None
+    overrides = {"autopilot": args.autopilot, "system_id": args.system_id,
+                 "mavlink_key_file": key_file, "mavlink_key": "" if key_file else None}  # fmt: skip
+    try:
+        configs = roster.load(args.config, args.ids, overrides, args.gcs)
+    except vconfig.ConfigFileError as exc:
+        raise ConfigError(str(exc)) from None
+    configs = [_with_flags(cfg, args) for cfg in configs]
+    profile = dataclasses.replace(session.profile_from_args(args),
+                                  fleet=_fleet(args, configs[0].fleet))  # fmt: skip
+    session.make_config(profile)  # fail closed before anything else, as for one vehicle
+    configs = [_with_authority(cfg, args) for cfg in configs]
+    with session.open_session(profile) as zs:
+        try:
+            many = swarm.Swarm(zs, configs, trace=args.trace_executed)
+        except LinkError as exc:
+            raise ConfigError(str(exc)) from None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: many.stop.set())
+        swarm.tag_logs()
+        ids = [cfg.id for cfg in configs]
+        print(f"vehicles {_span(ids)} ({len(ids)}) ready in fleet {profile.fleet}: autopilots "
+              f"{configs[0].autopilot}{' ... ' + configs[-1].autopilot if len(ids) > 1 else ''}",
+              flush=True)  # fmt: skip
+        many.run()
+    return 0
+
+
+def _span(ids: list[str]) -> str:
+    return ids[0] if len(ids) == 1 else f"{ids[0]}..{ids[-1]}" if len(ids) > 3 else ",".join(ids)
 
 
 def _with_authority(cfg: Any, args: argparse.Namespace) -> Any:

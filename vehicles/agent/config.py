@@ -149,13 +149,18 @@ def load(path: str | None, **overrides: object) -> VehicleConfig:
     authority's key files are read, so that the config holds every key it names."""
     raw = _parse(path) if path else {}
     raw.update({k: v for k, v in overrides.items() if v is not None})
+    return build(raw, Path(path).parent if path else Path.cwd(), path or "flags")
+
+
+def build(raw: dict[str, object], base: Path, where: str) -> VehicleConfig:
+    """A config from parsed settings; key files are relative to ``base``, errors name
+    ``where``."""
     try:
         config = msgspec.convert(raw, VehicleConfig)
     except msgspec.ValidationError as exc:
-        raise ConfigFileError(f"{path or 'flags'}: {exc}") from None
-    base = Path(path).parent if path else Path.cwd()
-    config = replace(config, mavlink_key=_mavlink_key(config, base, path or "flags"))
-    return replace(config, authority=resolve_keys(config.authority, base, path or "flags"))
+        raise ConfigFileError(f"{where}: {exc}") from None
+    config = replace(config, mavlink_key=_mavlink_key(config, base, where))
+    return replace(config, authority=resolve_keys(config.authority, base, where))
 
 
 def _mavlink_key(config: VehicleConfig, base: Path, where: str) -> str:
@@ -194,6 +199,11 @@ def resolve_keys(authority: Authority, base: Path, where: str) -> Authority:
             raise ConfigFileError(str(exc)) from None
         sources[name] = policy
     return msgspec.structs.replace(authority, sources=sources)
+
+
+def settings(path: str) -> dict[str, object]:
+    """The settings of a TOML or JSON file, parsed but not checked."""
+    return _parse(path)
 
 
 def _parse(path: str) -> dict[str, object]:

@@ -85,9 +85,21 @@ def default_log_path(vehicle: str) -> Path:
 
 
 class VehicleAgent:
-    def __init__(self, session: zenoh.Session, config: VehicleConfig, *, trace: bool = False):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        config: VehicleConfig,
+        *,
+        trace: bool = False,
+        directory: Directory | None = None,
+        vacant: bool = False,
+    ):
+        """``directory``: a liveliness view shared with other agents of this process, which
+        calls ``_on_liveliness`` for this one (else the agent makes its own); ``vacant``:
+        the caller already found the id vacant (:func:`fabric.presence.check_vacant`)."""
         fleet = fleet_of(session)
-        presence.check_vacant(session, config.id, fleet)  # before our own token and queryable
+        if not vacant:
+            presence.check_vacant(session, config.id, fleet)  # before our token and queryable
         registry.load_plugins(config.plugins)
         assert library.MODULES  # the built-in commands are registered
         self.session = session
@@ -123,7 +135,8 @@ class VehicleAgent:
         self.endpoint = VehicleEndpoint(
             session, config.id, self._on_command, self._state, sequence=trace, direct=True
         )
-        self.directory = Directory(session, self._on_liveliness)
+        self._own_directory = directory is None
+        self.directory = directory or Directory(session, self._on_liveliness)
         self._echo = session.declare_subscriber(
             keys.data(config.id, "bench", "ping"), delivery(self._on_ping, direct=True)
         ) if trace else None  # fmt: skip
@@ -263,6 +276,13 @@ class VehicleAgent:
             fds += self.gcs.fds()
             pending += self.gcs.writable()
         readable, writable, _ = select.select(fds, pending, [], min(timeout, 0.5))
+        self.serve(readable, writable)
+
+    def serve(self, readable: list[Any], writable: list[Any]) -> None:
+        """A turn's work once the wait is over: what is ready in ``readable`` and
+        ``writable`` (this agent's wake-up socket, link and ground-station ports), the
+        core's timers, and what they left to publish."""
+        link = self.link
         if self._wake_r in readable:
             self._drain_wake()
         if self.gcs is not None:
@@ -306,12 +326,18 @@ class VehicleAgent:
         try:
             link = open_transport(self.endpoint_spec)
         except LinkError as exc:
-            delay = BACKOFF_S[min(self._backoff, len(BACKOFF_S) - 1)]
-            self._backoff += 1
-            self._retry_at = time.monotonic() + delay
-            if self._backoff == 1:
-                log.warning("%s; retrying with backoff", exc)
+            self._link_failed(exc)
             return
+        self._link_opened(link)
+
+    def _link_failed(self, exc: LinkError) -> None:
+        delay = BACKOFF_S[min(self._backoff, len(BACKOFF_S) - 1)]
+        self._backoff += 1
+        self._retry_at = time.monotonic() + delay
+        if self._backoff == 1:
+            log.warning("%s; retrying with backoff", exc)
+
+    def _link_opened(self, link: Transport) -> None:
         with self.lock:
             self.link = link
             self._link_error = ""
@@ -425,7 +451,8 @@ class VehicleAgent:
         self.conflicts.close()
         if self._echo is not None:
             self._echo.undeclare()
-        self.directory.close()
+        if self._own_directory:
+            self.directory.close()
         self.endpoint.close()
         with self.lock:
             if self.link is not None:

@@ -4,7 +4,9 @@ Router mode: a ``uav router`` on a free loopback port; every vehicle agent, prob
 the rig's own session are its clients. Peer mode: no router; each vehicle agent is a
 peer listening on its own port, and the probes and the rig connect to all of them
 (multicast scouting off, as in tests). Vehicle agents run with ``--trace-executed``:
-they publish the executed trace and echo bench pings (``vehicles.agent.shell``).
+they publish the executed trace and echo bench pings (``vehicles.agent.shell``). With
+``one_process``, a single ``uav vehicle`` process serves every vehicle
+(``vehicles.agent.swarm``), from a config file listing each vehicle's autopilot port.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ class RigSpec:
     trace: bool = True  # vehicle agents with --trace-executed (off: nothing but the agent)
     signed: int = 0  # trust this many signing probes (agent1-signed...), beside unsigned ones
     vehicle_args: tuple[str, ...] = ()  # more flags for every `uav vehicle`
+    one_process: bool = False  # one `uav vehicle` process for all the vehicles
 
 
 class Traces:
@@ -115,8 +118,11 @@ class Rig:
         sim.wait_for("^ready", 60)
         ports = [re.findall(r"tcp:(\S+)", ln) for ln in sim.lines if ln.startswith("vehicle ")]
         session_args = self._session_args()
+        if self.spec.one_process:
+            self.vehicles.append(self._start_vehicles([p[0] for p in ports], session_args))
         for vid, autopilots in zip(self.vehicle_ids, ports, strict=True):
-            self.vehicles.append(self._start_vehicle(vid, autopilots[0], session_args))
+            if not self.spec.one_process:
+                self.vehicles.append(self._start_vehicle(vid, autopilots[0], session_args))
         for vehicle in self.vehicles:
             vehicle.wait_for("ready", 120)
         if self.spec.thesis:
@@ -135,30 +141,54 @@ class Rig:
         return ["--connect", tcp(port)]
 
     def _start_vehicle(self, vid: str, autopilot: str, session_args: list[str]) -> Child:
-        argv = [*UAV, "vehicle", "--id", vid, "--autopilot", f"tcp:{autopilot}",
-                "--no-multicast", *session_args]  # fmt: skip
+        argv = [*UAV, "vehicle", "--id", vid, "--autopilot", f"tcp:{autopilot}"]
+        if self.spec.signed:
+            argv += ["--config", self._authority_config()]
+        return self._spawn(self._vehicle_argv(argv, session_args), f"vehicle {vid}")
+
+    def _start_vehicles(self, autopilots: list[str], session_args: list[str]) -> Child:
+        """One process for every vehicle: a config file with a [[vehicle]] table each."""
+        lines = self._authority_lines()
+        for vid, autopilot in zip(self.vehicle_ids, autopilots, strict=True):
+            lines += ["[[vehicle]]", f'id = "{vid}"', f'autopilot = "tcp:{autopilot}"']
+        path = Path(self._folder(), "vehicles.toml")
+        path.write_text("\n".join(lines) + "\n")
+        argv = [*UAV, "vehicle", "--config", str(path)]
+        return self._spawn(self._vehicle_argv(argv, session_args), "vehicles")
+
+    def _vehicle_argv(self, argv: list[str], session_args: list[str]) -> list[str]:
+        argv += ["--no-multicast", *session_args]
         if self.spec.trace:
             argv.append("--trace-executed")
         argv += self.spec.vehicle_args
-        if self.spec.signed:
-            argv += ["--config", self._authority_config()]
         if self.spec.mode == "peer":
             port = free_port()
             argv += ["--mode", "peer", "--listen", tcp(port)]
             self.endpoints.append(tcp(port))
-        return self._spawn(argv, f"vehicle {vid}")
+        return argv
+
+    def _folder(self) -> str:
+        if self._dir is None:
+            self._dir = tempfile.TemporaryDirectory(prefix="uav-bench-")
+        return self._dir.name
 
     def _authority_config(self) -> str:
         """A vehicle config trusting ``signed`` signing sources (unsigned ones still go)."""
-        if self._dir is None:
-            self._dir = tempfile.TemporaryDirectory(prefix="uav-bench-")
-            lines = ["[authority]", "anonymous = true"]
-            for i in range(self.spec.signed):
-                name = signed_source(f"agent{i + 1}")
-                self.keys[name] = signing.new_key()
-                lines += [f"[authority.sources.{name}]", f'key = "{self.keys[name].hex()}"']
-            Path(self._dir.name, "vehicle.toml").write_text("\n".join(lines) + "\n")
-        return str(Path(self._dir.name, "vehicle.toml"))
+        path = Path(self._folder(), "vehicle.toml")
+        if not path.exists():
+            path.write_text("\n".join(self._authority_lines()) + "\n")
+        return str(path)
+
+    def _authority_lines(self) -> list[str]:
+        """``[authority]`` trusting ``signed`` signing sources (none: no lines)."""
+        if not self.spec.signed:
+            return []
+        lines = ["[authority]", "anonymous = true"]
+        for i in range(self.spec.signed):
+            name = signed_source(f"agent{i + 1}")
+            self.keys.setdefault(name, signing.new_key())
+            lines += [f"[authority.sources.{name}]", f'key = "{self.keys[name].hex()}"']
+        return lines
 
     def _start_thesis(self, ports: list[list[str]]) -> None:
         servers = []

@@ -10,17 +10,23 @@ commands without exactly one terminal ack. Two commands: ``get_position`` (answe
 the agent at once: the agent's own ceiling) and ``set_servo`` (a COMMAND_LONG to the
 simulated autopilot and back, per command).
 
-*Telemetry*: V simulated vehicles, V vehicle agents at the default rates (position,
-attitude, velocity at 10 Hz), and 3 subscriber processes each subscribed to those three
-topics of every vehicle: the rate each subscriber got, the samples lost (gaps in the
-per-topic counters the agents attach), the p99 publish -> delivery latency, and the CPU
-(% of one core) and memory of each vehicle agent over the measured window.
+*Telemetry*: V simulated vehicles (one ``uav sim`` process), their vehicle agents at the
+default rates (position, attitude, velocity at 10 Hz) — one process serving all V
+(``--agents one``, the default: ``vehicles.agent.swarm``) or one process per vehicle
+(``--agents each``) — and 3 subscriber processes each subscribed to those three topics
+of every vehicle. In ``--repeat`` windows of ``--seconds``: the rate each subscriber got,
+the samples lost (gaps in the per-topic counters the agents attach), the p50/p99 publish
+-> delivery latency, the CPU (% of one core) of the agent processes, their resident memory
+(and per vehicle), and the load average; the median window is reported, each window's p99
+and CPU beside it.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import statistics
 import sys
 import time
 from typing import Any
@@ -56,11 +62,14 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--commands", type=int, default=5000, help="commands per source (5000)")
     p.add_argument("--sources", type=int, default=4, help="sending processes (4)")
     p.add_argument("--window", type=int, default=32, help="unanswered commands per source")
-    p.add_argument("--repeat", type=int, default=3, help="floods per command; the median (3)")
+    p.add_argument("--repeat", type=int, default=3,
+                   help="floods per command, telemetry windows; the median (3)")  # fmt: skip
     p.add_argument("--vehicles", type=_vehicle_counts, default=_vehicle_counts("1,10,50"),
                    help="vehicle counts of the telemetry fan-out (1,10,50)")  # fmt: skip
     p.add_argument("--seconds", type=float, default=10.0, help="telemetry window (10 s)")
     p.add_argument("--warmup-s", type=float, default=3.0, help="telemetry before the window")
+    p.add_argument("--agents", choices=("one", "each"), default="one",
+                   help="telemetry: one agent process for all vehicles, or one each")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     p.set_defaults(func=run)
 
@@ -120,38 +129,71 @@ def _command_row(name: str, results: list[dict[str, Any]], cpu_s: float,
 def telemetry(args: argparse.Namespace) -> list[dict[str, Any]]:
     rows = []
     for count in args.vehicles:
-        print(f"telemetry: {count} vehicle(s)", file=sys.stderr, flush=True)
-        with Rig(RigSpec(mode="router", vehicles=count)) as rig:
+        print(f"telemetry: {count} vehicle(s), agents: {args.agents}", file=sys.stderr, flush=True)
+        spec = RigSpec(mode="router", vehicles=count, one_process=args.agents == "one")
+        with Rig(spec) as rig:
             rig.start()
             subs = rig.probes(SUBSCRIBERS, prefix="sub")
-            warmup = args.warmup_s
-            jobs = [{"op": "telemetry", "topics": list(FAST_TOPICS), "warmup_s": warmup,
-                     "seconds": args.seconds} for _ in subs]  # fmt: skip
-            marks = [c.send(json.dumps(j)) for c, j in zip(subs, jobs, strict=True)]
-            time.sleep(warmup)
-            meter = CpuMeter([v.pid for v in rig.vehicles])
-            results = []
-            for child, mark in zip(subs, marks, strict=True):
-                m = child.wait_for(r"^result (.*)$", warmup + args.seconds + 60, after=mark)
-                results.append(json.loads(m.group(1)))
-            cpu = meter.percent()
-            rss = [rss_mib(v.pid) for v in rig.vehicles]
-        rows.append(_telemetry_row(count, results, cpu, rss))
+            windows = [_window(rig, subs, args) for _ in range(args.repeat)]
+        rows.append(_telemetry_row(count, args.agents, windows))
     return rows
 
 
-def _telemetry_row(count: int, results: list[dict[str, Any]], cpu: list[float],
-                   rss: list[float]) -> dict[str, Any]:  # fmt: skip
-    return {"vehicles": count, "subscribers": len(results),
+def _window(rig: Rig, subs: list[Child], args: argparse.Namespace) -> dict[str, Any]:
+    """One measured window: every subscriber's report, the agents' CPU and memory."""
+    warmup = args.warmup_s
+    job = json.dumps({"op": "telemetry", "topics": list(FAST_TOPICS), "warmup_s": warmup,
+                      "seconds": args.seconds})  # fmt: skip
+    marks = [c.send(job) for c in subs]
+    time.sleep(warmup)
+    load = os.getloadavg()[0]
+    agents = [v.pid for v in rig.vehicles]
+    others = {c.pid: _role(c.name) for c in rig.children if c.pid not in agents}
+    meter = CpuMeter([*agents, *others])
+    results = []
+    for child, mark in zip(subs, marks, strict=True):
+        m = child.wait_for(r"^result (.*)$", warmup + args.seconds + 60, after=mark)
+        results.append(json.loads(m.group(1)))
+    cpu = meter.percent()
+    roles: dict[str, float] = {}
+    for role, pct in zip(others.values(), cpu[len(agents) :], strict=True):
+        roles[role] = roles.get(role, 0.0) + pct
+    return {"results": results, "cpu": cpu[: len(agents)], "load": load, "others": roles,
+            "rss": [rss_mib(v.pid) for v in rig.vehicles]}  # fmt: skip
+
+
+def _role(name: str) -> str:
+    """``sim``, ``router`` or ``subscribers`` (every probe) for a rig child's name."""
+    return "subscribers" if name.startswith("probe") else name
+
+
+def _telemetry_row(count: int, agents: str, windows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The median window's figures; losses and receptions summed over the windows."""
+    p99s = [max(r["latency_ms"]["p99"] for r in w["results"]) for w in windows]
+    cpus = [sum(w["cpu"]) for w in windows]
+    median = sorted(range(len(windows)), key=lambda i: p99s[i])[len(windows) // 2]
+    results, cpu, rss = (windows[median][k] for k in ("results", "cpu", "rss"))
+    subs = range(len(results))
+    return {"vehicles": count, "agents": agents, "agent_processes": len(cpu),
+            "subscribers": len(results), "windows": len(windows),
             "expected_hz": count * len(FAST_TOPICS) * 10.0,
             "delivered_hz": [round(r["rate_hz"], 1) for r in results],
-            "received": [r["received"] for r in results], "lost": [r["lost"] for r in results],
+            "received": [sum(w["results"][i]["received"] for w in windows) for i in subs],
+            "lost": [sum(w["results"][i]["lost"] for w in windows) for i in subs],
             "streams": [r["streams"] for r in results],
             "p99_ms": [r["latency_ms"]["p99"] for r in results],
             "p50_ms": [r["latency_ms"]["p50"] for r in results],
+            "p99_ms_runs": [round(x, 3) for x in p99s],
+            "agent_cpu_pct": round(statistics.median(cpus), 2),
+            "agent_cpu_pct_runs": [round(x, 1) for x in cpus],
             "agent_cpu_pct_mean": round(sum(cpu) / len(cpu), 2),
             "agent_cpu_pct_max": round(max(cpu), 2),
-            "agent_rss_mib_mean": round(sum(rss) / len(rss), 1)}  # fmt: skip
+            "agent_rss_mib_mean": round(sum(rss) / len(rss), 1),
+            "agent_rss_mib": round(sum(rss), 1),
+            "rss_mib_per_vehicle": round(sum(rss) / count, 2),
+            "load_avg": [round(w["load"], 2) for w in windows],
+            "others_cpu_pct": {k: round(v, 1) for k, v in windows[median]["others"].items()},
+            }  # fmt: skip
 
 
 def _print_tables(cmd_rows: list[dict[str, Any]], tel_rows: list[dict[str, Any]]) -> None:
@@ -167,14 +209,26 @@ def _print_tables(cmd_rows: list[dict[str, Any]], tel_rows: list[dict[str, Any]]
               "sent/done/lost over all runs")  # fmt: skip
         print(render(headers, body))
     if tel_rows:
-        headers = ["vehicles", "expected Hz/sub", "delivered Hz/sub", "lost", "p50 ms", "p99 ms",
-                   "agent CPU % mean", "max", "agent RSS MiB"]  # fmt: skip
-        body = [[r["vehicles"], int(r["expected_hz"]),
+        headers = ["vehicles", "agent processes", "expected Hz/sub", "delivered Hz/sub", "lost",
+                   "p50 ms", "p99 ms", "p99 each window", "agent CPU %", "each window",
+                   "agent RSS MiB", "MiB/vehicle", "sim / router / subscribers CPU %",
+                   "load avg"]  # fmt: skip
+        body = [[r["vehicles"], r["agent_processes"], int(r["expected_hz"]),
                  "/".join(f"{x:g}" for x in r["delivered_hz"]), sum(r["lost"]),
-                 max(r["p50_ms"]), max(r["p99_ms"]), r["agent_cpu_pct_mean"],
-                 r["agent_cpu_pct_max"], r["agent_rss_mib_mean"]] for r in tel_rows]  # fmt: skip
-        print("\ntelemetry fan-out: position/attitude/velocity at 10 Hz to 3 subscribers")
+                 max(r["p50_ms"]), max(r["p99_ms"]),
+                 " / ".join(f"{x:.1f}" for x in r["p99_ms_runs"]), r["agent_cpu_pct"],
+                 " / ".join(f"{x:.0f}" for x in r["agent_cpu_pct_runs"]), r["agent_rss_mib"],
+                 r["rss_mib_per_vehicle"], _others(r["others_cpu_pct"]),
+                 " / ".join(f"{x:.1f}" for x in r["load_avg"])]
+                for r in tel_rows]  # fmt: skip
+        print("\ntelemetry fan-out: position/attitude/velocity at 10 Hz to 3 subscribers; the "
+              "median window (by p99), lost summed over the windows; CPU in % of one core, "
+              "all agent processes together")  # fmt: skip
         print(render(headers, body))
+
+
+def _others(cpu: dict[str, float]) -> str:
+    return " / ".join(f"{cpu.get(k, 0.0):.0f}" for k in ("sim", "router", "subscribers"))
 
 
 def run(args: argparse.Namespace) -> int:
