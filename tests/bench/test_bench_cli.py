@@ -80,6 +80,29 @@ def test_throughput_json() -> None:
     assert all(s == 6 for s in tel["streams"])  # 2 vehicles x 3 topics, every subscriber
 
 
+def test_throughput_telemetry_of_vehicles_in_one_process_table() -> None:
+    out = run_bench("throughput", "--part", "telemetry", "--vehicles", "3", "--repeat", "2",
+                    "--seconds", "1", "--warmup-s", "1")  # fmt: skip
+    (row,) = markdown_rows(out, "vehicles")
+    assert row[:3] == ["3", "1", "90"]  # 3 vehicles, one agent process, 3 x 3 topics x 10 Hz
+    assert len(row[3].split("/")) == 3  # what each subscriber got
+    assert len(row[7].split(" / ")) == 2  # the p99 of each window
+    assert float(row[8]) > 0  # the agent process' CPU
+    assert float(row[11]) > 0  # its memory per vehicle
+    assert len(row[12].split(" / ")) == 3  # sim, router, subscribers
+
+
+@pytest.mark.slow
+def test_throughput_telemetry_of_a_process_per_vehicle_json() -> None:
+    out = run_bench("throughput", "--part", "telemetry", "--vehicles", "2", "--agents", "each",
+                    "--repeat", "1", "--seconds", "1", "--warmup-s", "1", "--json")  # fmt: skip
+    (tel,) = json.loads(out)["telemetry"]
+    assert (tel["vehicles"], tel["agents"], tel["agent_processes"]) == (2, "each", 2)
+    assert all(s == 6 for s in tel["streams"])
+    assert tel["rss_mib_per_vehicle"] > 0
+    assert set(tel["others_cpu_pct"]) == {"sim", "router", "subscribers"}
+
+
 @pytest.mark.slow
 def test_soak_json() -> None:
     out = run_bench("soak", "--minutes", "0.05", "--sample-s", "1", "--warmup-s", "0.5",
