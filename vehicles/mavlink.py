@@ -18,6 +18,7 @@ pymavlink so a dialect update cannot silently change them.
 
 from __future__ import annotations
 
+import re
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ _SIGNATURE_LEN = 13
 _IFLAG_SIGNED = 0x01
 _DECODE_ERRORS = (_dialect.MAVError, ValueError, IndexError, TypeError, OverflowError)
 _HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: STX, len, flags, flags, seq, ids, msgid
+_START = re.compile(b"[\xfd\xfe]")  # either start marker (a search stops at the first)
 _CRC = struct.Struct("<H")
 
 
@@ -626,22 +628,31 @@ class Codec:
         return self.encode(message(name, **fields))
 
     def parse(self, data: bytes) -> list[Message]:
-        """Feed received bytes; return every complete message decoded. Never raises."""
-        self._buf.extend(data)
+        """Feed received bytes; return every complete message decoded. Never raises.
+
+        The buffer is walked with an offset and cut once at the end: deleting each frame
+        from its front would move the rest of it every time, so that a large read (an
+        agent that fell behind) cost the square of its length."""
+        buf = self._buf
+        buf.extend(data)
         out: list[Message] = []
+        at = 0
         while True:
-            frame_len = self._next_frame_length()
+            at = self._next_start(at)
+            frame_len = _frame_length(buf, at) if at < len(buf) else None
             if frame_len is None:
+                del buf[:at]
+                at = 0
                 if self._resync():
                     continue
                 return out
-            frame = self._buf[:frame_len]
+            frame = buf[at : at + frame_len]
             msg = self._decode(frame)
             if msg is None:
                 self.stats.bad_frames += 1
-                del self._buf[0]
+                at += 1
                 continue
-            del self._buf[:frame_len]
+            at += frame_len
             if frame[0] == _STX_V2 and frame[2] & _IFLAG_SIGNED:
                 self.stats.signed += 1
             if self._verifier is not None and not self._verified(frame, msg):
@@ -680,19 +691,14 @@ class Codec:
                 return True
         return False
 
-    def _next_frame_length(self) -> int | None:
-        """Drop bytes before a start marker; the full frame length once it is buffered."""
+    def _next_start(self, at: int) -> int:
+        """The first start marker at or after ``at`` (the end of the buffer if none); the
+        bytes skipped are counted as garbage."""
         buf = self._buf
-        found = [i for i in (buf.find(_STX_V1), buf.find(_STX_V2)) if i >= 0]
-        start = min(found) if found else None
-        if start is None:
-            self.stats.garbage_bytes += len(buf)
-            buf.clear()
-            return None
-        if start:
-            self.stats.garbage_bytes += start
-            del buf[:start]
-        return _frame_length(buf, 0)
+        found = _START.search(buf, at)
+        start = found.start() if found is not None else len(buf)
+        self.stats.garbage_bytes += start - at
+        return start
 
     def _decode(self, frame: bytearray) -> Message | None:
         if frame[0] == _STX_V2 and frame[2] & ~_IFLAG_SIGNED:

@@ -78,3 +78,33 @@ def test_message_leaves_out_none_and_copies_arrays() -> None:
     assert mav.text_of(mav.message("statustext", text="hi").text) == "hi"
     with pytest.raises(TypeError, match="no_such"):
         mav.message("HEARTBEAT", type=2, no_such=1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(messages(), min_size=1, max_size=20),
+    st.lists(st.binary(max_size=6), min_size=20, max_size=20),
+    st.integers(1, 80),
+)
+def test_a_stream_parses_alike_whole_or_in_pieces(
+    cases: list[tuple[str, dict[str, object]]], junk: list[bytes], piece: int
+) -> None:
+    sender = mav.Codec(1, 1)
+    frames = [sender.encode(mav.message(name, **fields)) for name, fields in cases]
+    clean = [j.replace(b"\xfd", b"").replace(b"\xfe", b"") for j in junk]  # no false starts
+    stream = b"".join(j + f for j, f in zip(clean, frames, strict=False))
+    whole = mav.Codec(2, 1)
+    assert [mav.raw_bytes(m) for m in whole.parse(stream)] == frames
+    assert whole.stats.garbage_bytes == sum(len(j) for j in clean[: len(frames)])
+    split = mav.Codec(2, 1)
+    got = [m for i in range(0, len(stream), piece) for m in split.parse(stream[i : i + piece])]
+    assert [mav.raw_bytes(m) for m in got] == frames
+
+
+def test_a_large_read_is_decoded_whole() -> None:
+    sender = mav.Codec(1, 1)
+    frame = sender.pack("HEARTBEAT", type=2, autopilot=3)
+    codec = mav.Codec(2, 1)
+    assert len(codec.parse(frame * 3000)) == 3000  # an agent that fell behind reads 64 KiB
+    assert codec.parse(frame[:5]) == []
+    assert len(codec.parse(frame[5:] + frame)) == 2

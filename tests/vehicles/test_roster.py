@@ -176,6 +176,7 @@ def test_refused(tmp_path: Path, text: str, ids: str | None, error: str) -> None
         (["--id", "1", "--ids", "1-2"], "not both"),
         (["--ids", "1-3", "--autopilot", "tcp:127.0.0.1:5760"], "both on autopilot"),
         (["--ids", "3-1"], "runs backwards"),
+        (["--ids", "1-2", "--credentials", "certs/vehicle-1"], "credentials name one vehicle"),
     ],
 )
 def test_cli_errors_are_one_line(args: list[str], error: str) -> None:

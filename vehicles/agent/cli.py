@@ -145,6 +145,11 @@ def _run_many(args: argparse.Namespace) -> int:
     except vconfig.ConfigFileError as exc:
         raise ConfigError(str(exc)) from None
     configs = [_with_flags(cfg, args) for cfg in configs]
+    if len(configs) > 1 and session.credentials_dir(args) is not None:
+        raise ConfigError(
+            "credentials name one vehicle (the router lets a vehicle's certificate publish "
+            "only that vehicle's keys): run one `uav vehicle` per vehicle in the secure setup"
+        )
     profile = dataclasses.replace(session.profile_from_args(args),
                                   fleet=_fleet(args, configs[0].fleet))  # fmt: skip
     session.make_config(profile)  # fail closed before anything else, as for one vehicle

@@ -32,7 +32,6 @@ import heapq
 import itertools
 import logging
 import math
-import random
 import resource
 import selectors
 import socket
@@ -133,8 +132,7 @@ class Member(VehicleAgent):
         self.connecting = False  # a connector thread is opening its link
         self.started_at = time.monotonic()
         super().__init__(session, config, trace=trace, directory=directory, vacant=True)
-        # the presence checks of many vehicles spread out rather than all at once
-        self._next_check = self.started_at + random.uniform(0.0, presence.CHECK_S)
+        self._next_check = math.inf  # the swarm's presence thread asks (see Swarm._presence)
 
     def guarded(self, call: Callable[..., None], *args: Any) -> None:
         """``call(*args)`` for this vehicle: an exception fails it, and only it."""
@@ -198,6 +196,7 @@ class Swarm:
         self._order = itertools.count()
         self._backlog: set[Member] = set()
         self._restarts: list[tuple[float, str]] = []
+        self._asking = threading.Thread(target=self._presence, name="uav-presence", daemon=True)
         self.directory = Directory(session, self._on_liveliness)
         try:
             for cfg in configs:
@@ -221,6 +220,19 @@ class Swarm:
         for member in list(self.members.values()):
             member.guarded(member._on_liveliness, kind, name, online)
 
+    def _presence(self) -> None:
+        """Each vehicle's check for another agent with its id, every ``CHECK_S`` as a lone
+        agent's, spread over that time and off the loop: a zenoh query can block for a
+        while on a busy machine, and the loop must not wait on it."""
+        while not self.stop.is_set():
+            members = list(self.members.values())
+            pause = presence.CHECK_S / max(len(members), 1)
+            for member in members:
+                if self.stop.wait(pause):
+                    return
+                if not member.failed:
+                    member.conflicts.ask()
+
     def _on_opened(self, member: Member, future: Future[Transport]) -> None:
         self._opened.append((member, future))
         with contextlib.suppress(BlockingIOError):  # already awake
@@ -231,6 +243,7 @@ class Swarm:
     def run(self) -> None:
         log.info("%d vehicles, one loop: %s", len(self.members), ", ".join(self.members))
         gc.freeze()  # as a lone agent: what exists now lives as long as we do
+        self._asking.start()
         while not self.stop.is_set():
             self._turn()
         self._stop_safely()
@@ -439,6 +452,8 @@ class Swarm:
                 except Exception:  # the others still close
                     log.exception("closing")
         self.members.clear()
+        if self._asking.is_alive():
+            self._asking.join(timeout=presence.CHECK_S)
         self.directory.close()
         self._pool.shutdown(wait=False, cancel_futures=True)
         while self._opened:

@@ -70,6 +70,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--warmup-s", type=float, default=3.0, help="telemetry before the window")
     p.add_argument("--agents", choices=("one", "each"), default="one",
                    help="telemetry: one agent process for all vehicles, or one each")  # fmt: skip
+    p.add_argument("--mavlink-fabric", choices=("auto", "off", "read", "control"),
+                   help="telemetry: the agents' --mavlink-fabric (default: theirs)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     p.set_defaults(func=run)
 
@@ -130,12 +132,15 @@ def telemetry(args: argparse.Namespace) -> list[dict[str, Any]]:
     rows = []
     for count in args.vehicles:
         print(f"telemetry: {count} vehicle(s), agents: {args.agents}", file=sys.stderr, flush=True)
-        spec = RigSpec(mode="router", vehicles=count, one_process=args.agents == "one")
+        extra = ("--mavlink-fabric", args.mavlink_fabric) if args.mavlink_fabric else ()
+        spec = RigSpec(mode="router", vehicles=count, one_process=args.agents == "one",
+                       vehicle_args=extra)  # fmt: skip
         with Rig(spec) as rig:
             rig.start()
             subs = rig.probes(SUBSCRIBERS, prefix="sub")
             windows = [_window(rig, subs, args) for _ in range(args.repeat)]
         rows.append(_telemetry_row(count, args.agents, windows))
+        rows[-1]["mavlink_fabric"] = args.mavlink_fabric or "default"
     return rows
 
 
@@ -223,7 +228,8 @@ def _print_tables(cmd_rows: list[dict[str, Any]], tel_rows: list[dict[str, Any]]
                 for r in tel_rows]  # fmt: skip
         print("\ntelemetry fan-out: position/attitude/velocity at 10 Hz to 3 subscribers; the "
               "median window (by p99), lost summed over the windows; CPU in % of one core, "
-              "all agent processes together")  # fmt: skip
+              "all agent processes together; MAVLink on the fabric: "
+              f"{tel_rows[0]['mavlink_fabric']}")  # fmt: skip
         print(render(headers, body))
 
 
