@@ -42,6 +42,7 @@ _IFLAG_SIGNED = 0x01
 _DECODE_ERRORS = (_dialect.MAVError, ValueError, IndexError, TypeError, OverflowError)
 _HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: STX, len, flags, flags, seq, ids, msgid
 _START = re.compile(b"[\xfd\xfe]")  # either start marker (a search stops at the first)
+_STARTS = (_STX_V1, _STX_V2)
 _CRC = struct.Struct("<H")
 
 
@@ -695,6 +696,8 @@ class Codec:
         """The first start marker at or after ``at`` (the end of the buffer if none); the
         bytes skipped are counted as garbage."""
         buf = self._buf
+        if at < len(buf) and buf[at] in _STARTS:
+            return at  # as a rule: frames follow each other
         found = _START.search(buf, at)
         start = found.start() if found is not None else len(buf)
         self.stats.garbage_bytes += start - at
@@ -709,6 +712,6 @@ class Codec:
             self.stats.unknown_messages += 1
             return None
         try:
-            return self._mav.decode(bytearray(frame))
+            return self._mav.decode(frame)  # a slice of the buffer: the message's own copy
         except _DECODE_ERRORS:
             return None

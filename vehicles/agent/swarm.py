@@ -7,10 +7,13 @@ and outbox. What the members share is what can be shared safely: the zenoh sessi
 liveliness view of the agents (its events go to every member), a pool of threads that
 open links (a TCP connect may block for seconds), and one loop thread. That loop waits
 on one selector holding every member's link, wake-up socket and ground-station ports,
-and on a heap of the members' deadlines (their cores' timers, link retries); it then
-serves each member that has something ready, or is due, exactly as a lone agent's loop
-serves its own after its ``select`` (:meth:`VehicleAgent.serve`). Commands still run on
-zenoh's thread under the member's own lock and wake the loop through the member's socket.
+and on a heap of the members' deadlines (their cores' timers, link retries; a timer waits
+up to ``TIMER_SLACK_S`` for others due just after it); it then serves each member that has
+something ready, or is due, exactly as a lone agent's loop serves its own after its
+``select`` (:meth:`VehicleAgent.serve`). Commands still run on zenoh's thread under the
+member's own lock and wake the loop through the member's socket. Each member's check for
+another agent with its id (:mod:`fabric.presence`) runs on a thread of its own, every
+``CHECK_S`` per member as for a lone agent, spread over that time.
 
 Failures stay with their vehicle. A link that drops reconnects with the lone agent's
 backoff while the others fly on. An exception raised for one vehicle (its core, its
@@ -57,6 +60,10 @@ log = logging.getLogger(__name__)
 VEHICLE: contextvars.ContextVar[str] = contextvars.ContextVar("vehicle", default="")
 READ, WRITE = selectors.EVENT_READ, selectors.EVENT_WRITE
 MAX_WAIT_S = 0.5  # a member is looked at this often at least (a lone agent's longest wait)
+# a timer waits this much for others due just after it, to be served on one wake-up (as the
+# simulator batches its vehicles' ticks): this VM runs code after an idle pause several
+# times slower, so fewer, fuller turns cost less
+TIMER_SLACK_S = 0.002
 RESTART_S = (2.0, 4.0, 8.0, 16.0, 30.0)  # after a vehicle's failure, doubling while it fails
 HEALTHY_S = 60.0  # a vehicle that ran this long since its restart starts the delays over
 CONNECTORS = 8  # threads opening links at once
@@ -283,7 +290,7 @@ class Swarm:
     def _timeout(self, now: float) -> float:
         if self._backlog or self._opened:
             return 0.0
-        due = self._timers[0][0] if self._timers else now + MAX_WAIT_S
+        due = self._timers[0][0] + TIMER_SLACK_S if self._timers else now + MAX_WAIT_S
         if self._restarts:
             due = min(due, *(at for at, _ in self._restarts))
         return min(max(due - now, 0.0), MAX_WAIT_S)
