@@ -3,7 +3,9 @@
 Vehicle agents run with ``--trace-executed`` attach a per-topic sample counter to every
 telemetry put (8 bytes, little-endian), so a gap in the counters is a lost sample. The
 latency of a sample is its arrival time minus its ``stamp_s`` (the unix time of the
-zenoh timestamp it was put with).
+zenoh timestamp it was put with). At thousands of samples a second the feed itself must
+be cheap (it shares the machine with what it measures): a key is parsed when first seen,
+and a sample is decoded for its ``stamp_s`` alone.
 """
 
 from __future__ import annotations
@@ -13,16 +15,28 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import msgspec
 import zenoh
 
-from fabric import keys, messages
+from fabric import keys
 from fabric.client import Client
-from fabric.errors import DecodeError
+from fabric.errors import InvalidKeyError
 from vehicles.bench.stats import as_dict, summarize
+
+
+class _Stamped(msgspec.Struct):
+    """What the feed reads of a telemetry sample (the other fields are skipped)."""
+
+    stamp_s: float = 0.0
+
+
+_stamp = msgspec.msgpack.Decoder(_Stamped)
 
 
 @dataclass
 class _Stream:
+    vehicle: str
+    topic: str
     first: int
     last: int
     seen: set[int] = field(default_factory=set)
@@ -31,7 +45,7 @@ class _Stream:
 class TelemetryFeed:
     def __init__(self, client: Client, topics: tuple[str, ...]) -> None:
         self._lock = threading.Lock()
-        self._streams: dict[tuple[str, str], _Stream] = {}
+        self._streams: dict[str, _Stream] = {}  # by key
         self._latency_ms: list[float] = []
         self._undecodable = 0
         self._started = time.time()
@@ -42,22 +56,29 @@ class TelemetryFeed:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         now = time.time()
+        where = str(sample.key_expr)
         try:
-            key = keys.parse(str(sample.key_expr))
-            value = messages.decode(sample.payload.to_bytes(), messages.TELEMETRY_TYPES[key.name])
-        except (DecodeError, KeyError):
+            stamp_s = _stamp.decode(sample.payload.to_bytes()).stamp_s
+        except msgspec.DecodeError:
             self._undecodable += 1
             return
         attachment = sample.attachment
         seq = int.from_bytes(attachment.to_bytes(), "little") if attachment is not None else 0
         with self._lock:
-            stream = self._streams.get((key.vehicle, key.name))
+            stream = self._streams.get(where)
             if stream is None:
-                stream = self._streams[(key.vehicle, key.name)] = _Stream(seq, seq)
-            stream.first = min(stream.first, seq)
-            stream.last = max(stream.last, seq)
+                try:
+                    key = keys.parse(where)
+                except InvalidKeyError:
+                    self._undecodable += 1
+                    return
+                stream = self._streams[where] = _Stream(key.vehicle, key.name, seq, seq)
+            if seq < stream.first:
+                stream.first = seq
+            elif seq > stream.last:
+                stream.last = seq
             stream.seen.add(seq)
-            self._latency_ms.append((now - value.stamp_s) * 1000.0)
+            self._latency_ms.append((now - stamp_s) * 1000.0)
 
     def reset(self) -> None:
         with self._lock:
@@ -73,7 +94,7 @@ class TelemetryFeed:
             return {
                 "seconds": elapsed,
                 "streams": len(self._streams),
-                "vehicles": len({v for v, _ in self._streams}),
+                "vehicles": len({s.vehicle for s in self._streams.values()}),
                 "received": received,
                 "lost": expected - received,
                 "rate_hz": received / elapsed if elapsed > 0 else 0.0,
