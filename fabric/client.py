@@ -50,6 +50,28 @@ MAX_CACHED_KEYS = 256
 DEFAULT_RESEND = ResendPolicy()
 
 
+class GuardedCallback:
+    """A user's callback run on zenoh's threads: an exception it raises stays here. The
+    first is logged with its context (where, which callback) and traceback; later ones
+    are only counted in ``errors``, so a broken callback does not log on every sample."""
+
+    def __init__(self, callback: Callable[..., object], where: str) -> None:
+        self.callback = callback
+        self.where = where
+        self.errors = 0
+        self.name = getattr(callback, "__qualname__", None) or type(callback).__qualname__
+
+    def __call__(self, *args: Any, at: str = "") -> None:
+        """Run the callback on ``args`` (``at``: the key of the sample it is given)."""
+        try:
+            self.callback(*args)
+        except Exception:  # user code: it must not unwind into zenoh's thread
+            self.errors += 1
+            if self.errors == 1:
+                log.exception("callback %s on %s raised; logged once, later errors are "
+                              "counted only", self.name, at or self.where)  # fmt: skip
+
+
 class CommandHandle:
     """One sent command; resolves to its terminal ack."""
 
@@ -96,11 +118,13 @@ class CommandHandle:
         return ack
 
     def add_done_callback(self, callback: Callable[[Ack], None]) -> None:
+        guarded = GuardedCallback(callback, f"the ack of {self.name} {self.id} from "
+                                            f"vehicle {self.vehicle}")  # fmt: skip
         with _HANDLES:
             if self._terminal is None:
-                self._callbacks.append(callback)
+                self._callbacks.append(guarded)
                 return
-        callback(self.wait(0))
+        guarded(self.wait(0))
 
     def _deliver(self, ack: Ack) -> None:
         with _HANDLES:
@@ -164,6 +188,7 @@ class Client:
         # one declared publisher per command key: cheaper per put than a key string, and
         # the key is validated once, not on every send
         self._publishers: dict[tuple[str, str], zenoh.Publisher] = {}
+        self._signed_keys: dict[tuple[str, str], str] = {}
         self._ack_vehicles: dict[str, str] = {}  # ack key -> vehicle
         self._subs: list[Any] = [
             session.declare_subscriber(keys.ack(keys.ALL, self.source), self._on_ack)
@@ -208,14 +233,14 @@ class Client:
         handle.payload = payload = messages.encode(command, self.encoding)
         if self._redelivery is not None:  # before the put: its ack may beat us back
             self._redelivery.track((vehicle, command.id), vehicle, ttl_s)
-        self._put(publisher, payload)
+        self._put(publisher, (vehicle, name), payload)
         return handle
 
-    def _put(self, publisher: zenoh.Publisher, payload: bytes) -> None:
+    def _put(self, publisher: zenoh.Publisher, which: tuple[str, str], payload: bytes) -> None:
         if self.signer is None:
             publisher.put(payload)
         else:  # signed afresh each time: a re-send is no replay of an old signature
-            key = str(publisher.key_expr)
+            key = self._signed_keys[which]
             publisher.put(signing.frame(self.signer.sign(key, payload, time.time()), payload))
 
     def _resend(self, key: Any, sends: int) -> None:
@@ -229,7 +254,8 @@ class Client:
             return
         handle.sends = sends
         try:
-            self._put(self._publisher(handle.vehicle, handle.name), handle.payload)
+            which = (handle.vehicle, handle.name)
+            self._put(self._publisher(*which), which, handle.payload)
         except zenoh.ZError as exc:  # the session closed under us: nothing can go out
             log.info("re-sends stopped at %s %s: %s", handle.name, handle.id, exc)
             if self._redelivery is not None:
@@ -256,8 +282,10 @@ class Client:
             if len(self._publishers) >= MAX_CACHED_KEYS:
                 oldest = next(iter(self._publishers))
                 self._publishers.pop(oldest).undeclare()
+                self._signed_keys.pop(oldest, None)
             publisher = self.session.declare_publisher(key, congestion_control=BLOCK)
             self._publishers[(vehicle, name)] = publisher
+            self._signed_keys[(vehicle, name)] = key  # what a signature names, kept as str
         return publisher
 
     def send_fleet(
@@ -345,6 +373,7 @@ class Client:
     ) -> zenoh.Subscriber[None]:
         """Telemetry of one vehicle or ``'*'``, one topic or ``'*'``; decoded samples."""
         key = keys.telemetry(vehicle, topic)
+        user = GuardedCallback(callback, key)
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -354,11 +383,17 @@ class Client:
             except (DecodeError, InvalidKeyError, KeyError) as exc:
                 log.warning("dropping telemetry on %s: %s", sample.key_expr, exc)
                 return
-            callback(parsed.vehicle, parsed.name, value)
+            user(parsed.vehicle, parsed.name, value, at=str(sample.key_expr))
 
         sub = self.session.declare_subscriber(key, on_sample)
         self._subs.append(sub)
         return sub
+
+    def unsubscribe(self, sub: zenoh.Subscriber[None]) -> None:
+        """Undeclare a subscription :meth:`subscribe_telemetry` made (once; later: nothing)."""
+        if sub in self._subs:
+            self._subs.remove(sub)
+            sub.undeclare()
 
     def states(self, vehicle: str = keys.ALL, timeout_s: float = 2.0) -> dict[str, VehicleState]:
         """Query ``uav/<id>/state`` (``'*'`` for the fleet): state per vehicle that answered."""

@@ -37,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,11 +88,49 @@ class Profile:
         return (DEFAULT_SECURE_LISTEN if self.credentials.cert else DEFAULT_ROUTER_LISTEN,)
 
 
+_RUST_PLACE = re.compile(r"\s*\bat (?:\S*/)?\S+\.rs:\d+\.?")  # " at /root/.cargo/.../x.rs:615."
+_MESSAGE = re.compile(r'msg: "((?:[^"\\]|\\.)*)"')
+_LOCATION = re.compile(r"line: (\d+), column: (\d+)")
+_PEST = re.compile(r"-->\s*(\d+):(\d+).*?=\s*(.*)", re.DOTALL)  # a JSON5 syntax error
+MAVLINK_SPELLING = re.compile(r"(tcp|udp|udpin|udpout|tls|quic|ws):([^/:]+|\[[^]]+\]):(\d+)")
+
+
+def zenoh_message(exc: BaseException, *, locate: bool = False) -> str:
+    """A zenoh error as one line for a person: the message of its Rust error without the
+    Rust source places, on one line (``locate``: with the line and column it names, for
+    a config file)."""
+    text = _RUST_PLACE.sub("", str(exc))
+    where = ""
+    if (pest := _PEST.search(text)) is not None:
+        line, column, text = pest.groups()
+        where = f"line {line}, column {column}: "
+    elif (found := _MESSAGE.search(text)) is not None:
+        place = _LOCATION.search(text[found.end() :])
+        text = found.group(1).replace('\\"', '"')
+        where = f"line {place.group(1)}, column {place.group(2)}: " if place else ""
+    text = re.sub(r"(?:Single|Str)\(\"?([^()\"]*)\"?\)", r"\1", text)
+    text = " ".join(text.split()).rstrip(".! ")
+    return (where if locate else "") + text
+
+
+def check_endpoint(text: str) -> str:
+    """``text`` if it is a zenoh endpoint (PROTOCOL/ADDRESS); the MAVLink spelling
+    ``tcp:HOST:PORT`` is refused with the zenoh one it means."""
+    if (m := MAVLINK_SPELLING.fullmatch(text)) is not None:
+        proto = "udp" if m.group(1).startswith("udp") else m.group(1)
+        raise ConfigError(
+            f"endpoint {text!r} is the MAVLink spelling: did you mean {proto}/{m.group(2)}:"
+            f"{m.group(3)}? (zenoh endpoints are PROTOCOL/HOST:PORT; tcp:HOST:PORT is how "
+            "--autopilot names a MAVLink link)"
+        )
+    return text
+
+
 def _insert(conf: zenoh.Config, path: str, value: object) -> None:
     try:
         conf.insert_json5(path, json.dumps(value))
     except zenoh.ZError as exc:
-        raise ConfigError(f"zenoh config {path}={value!r}: {exc}") from None
+        raise ConfigError(f"zenoh config {path}={value!r}: {zenoh_message(exc)}") from None
 
 
 def make_config(profile: Profile) -> zenoh.Config:
@@ -100,7 +139,8 @@ def make_config(profile: Profile) -> zenoh.Config:
         try:
             conf = zenoh.Config.from_file(profile.config_file)
         except (zenoh.ZError, OSError) as exc:
-            raise ConfigError(f"cannot load zenoh config {profile.config_file}: {exc}") from None
+            what = zenoh_message(exc, locate=True) if isinstance(exc, zenoh.ZError) else exc
+            raise ConfigError(f"cannot load zenoh config {profile.config_file}: {what}") from None
     else:
         conf = zenoh.Config()
         _insert(conf, "transport/link/tx/lease", profile.lease_ms)
@@ -109,6 +149,8 @@ def make_config(profile: Profile) -> zenoh.Config:
         _insert(conf, "connect/retry", CONNECT_RETRY)
         _insert(conf, "scouting/multicast/enabled", profile.multicast and profile.mode != "client")
     _insert(conf, "mode", profile.mode)
+    for given in (*profile.connect, *profile.listen):
+        check_endpoint(given)
     if profile.connect:
         _insert(conf, "connect/endpoints", list(profile.connect))
     listen = profile.listen or (() if profile.config_file else profile.default_listen())
@@ -163,7 +205,7 @@ def open_session(profile: Profile) -> zenoh.Session:
                 "without a certificate from its CA or with a wrong password)"
             )
         raise ConfigError(
-            f"cannot open a zenoh {profile.mode} session on {where}: {exc}{hint}"
+            f"cannot open a zenoh {profile.mode} session on {where}: {zenoh_message(exc)}{hint}"
         ) from None
     _remember(opened, profile.fleet)
     return opened
@@ -184,8 +226,11 @@ def fleet_of(opened: zenoh.Session) -> str:
     return _FLEETS.get(str(opened.zid()), DEFAULT_FLEET)
 
 
-def add_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
-    """The session flags every ``uav`` command takes."""
+def add_arguments(
+    parser: argparse.ArgumentParser, *, router: bool = False, listen: bool = True
+) -> None:
+    """The session flags every ``uav`` command takes (``listen``: ``--listen`` too; a
+    command whose own ``--listen`` means something else leaves it out)."""
     group = parser.add_argument_group("zenoh session")
     if not router:
         group.add_argument(
@@ -198,13 +243,15 @@ def add_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> N
         metavar="ENDPOINT",
         help=f"router or peer to connect to, e.g. tcp/192.168.1.10:7447 (env {ENV_CONNECT})",
     )
-    group.add_argument(
-        "--listen",
-        action="append",
-        default=None,
-        metavar="ENDPOINT",
-        help=f"endpoint to listen on{' (default ' + DEFAULT_ROUTER_LISTEN + ')' if router else ''}",
-    )
+    default_listen = f" (default {DEFAULT_ROUTER_LISTEN})" if router else ""
+    if listen:
+        group.add_argument(
+            "--listen",
+            action="append",
+            default=None,
+            metavar="ENDPOINT",
+            help=f"endpoint to listen on{default_listen}",
+        )
     if not router:  # a router serves every fleet
         group.add_argument(
             "--fleet",
@@ -304,7 +351,7 @@ def profile_from_args(args: argparse.Namespace, *, router: bool = False) -> Prof
     return Profile(
         mode=mode,
         connect=connect,
-        listen=tuple(args.listen or ()),
+        listen=tuple(getattr(args, "listen", None) or ()),
         multicast=not args.no_multicast,
         config_file=args.zenoh_config,
         lease_ms=args.lease_ms,

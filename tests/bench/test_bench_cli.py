@@ -49,6 +49,7 @@ def test_latency_router_table() -> None:
     float(rows[0][8])  # the executed/floor ratio is a number
 
 
+@pytest.mark.slow
 def test_latency_peer_json_with_thesis_baseline_and_plot(tmp_path: Path) -> None:
     plot = tmp_path / "latency.png"
     out = run_bench("latency", "--agents", "2", "--messages", "3", "--mode", "peer",
@@ -79,6 +80,7 @@ def test_throughput_json() -> None:
     assert all(s == 6 for s in tel["streams"])  # 2 vehicles x 3 topics, every subscriber
 
 
+@pytest.mark.slow
 def test_soak_json() -> None:
     out = run_bench("soak", "--minutes", "0.05", "--sample-s", "1", "--warmup-s", "0.5",
                     "--json")  # fmt: skip
@@ -88,3 +90,33 @@ def test_soak_json() -> None:
     assert summary["rss_start_mib"] > 0
     assert summary["rss_end_mib"] > 0
     assert len(data["samples"]) >= 3
+
+
+def test_gcs_json() -> None:
+    out = run_bench("gcs", "--messages", "6", "--rounds", "1", "--json")
+    data = json.loads(out)
+    assert set(data["phases"]) == {"without", "with"}
+    for phase in data["phases"].values():
+        assert (phase["commands"], phase["lost"]) == (6, 0)
+        assert is_triple(phase["executed_ms"])
+        assert is_triple(phase["acked_ms"])
+    stream = data["stream"]
+    assert stream["gcs_msgs"] > 0  # the ground station got the vehicle's MAVLink
+    assert stream["puts"] > 0
+
+
+def test_loop_json() -> None:
+    out = run_bench("loop", "--frames", "30", "--warmup", "5", "--speedup", "10", "--json")
+    data = json.loads(out)
+    frames = data["frames"]
+    assert frames["published"] == 30
+    assert frames["taken"] + frames["dropped"] == 30
+    assert frames["taken"] > 0
+    assert frames["executed"] + frames["not_executed"] == frames["commands"]
+    assert frames["executed"] > 0
+    names = ("frame_delivery", "vision", "decision", "command_delivery", "vehicle_agent", "total")
+    assert set(data["stages"]) == {f"{n}_ms" for n in names}
+    total = data["stages"]["total_ms"]
+    assert total["n"] == frames["executed"]
+    assert is_triple({k: total[k] for k in ("p50", "mean", "p99")})
+    assert set(data["cpu_percent"]) == {"agent", "vehicle"}

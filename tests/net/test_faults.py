@@ -28,7 +28,8 @@ from vehicles.bench.invariants import (
     telemetry_back,
 )
 
-pytestmark = pytest.mark.integration
+# one farm of namespaces at a time, on one worker (its tests share it): pytest -n 2
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("netns-farm")]
 SETTLE_S = 45.0  # a command's TTL (10 s), its re-sends, and a loaded machine
 FRESH_S = 8.0
 

@@ -24,7 +24,8 @@ def flying(grace_s: float, rtl_after_s: float = 4.0) -> Pair:
 
 
 def vehicle_commands(pair: Pair) -> list[str]:
-    return [a.command for a in pair.of("vehicle") if a.status == "queued"]
+    """The vehicle's own commands so far (hold, rtl), each once, in order."""
+    return list(dict.fromkeys(a.command for a in pair.of("vehicle")))
 
 
 def test_a_liveliness_loss_shorter_than_the_grace_changes_nothing() -> None:
@@ -134,9 +135,9 @@ def test_a_resend_of_a_running_command_is_not_answered_until_it_ends() -> None:
     pair.raw("move_by", payload)
     pair.run(0.5)
     pair.raw("move_by", payload)
-    assert pair.statuses("m1") == ["queued", "executing"]
+    assert pair.statuses("m1") == ["executing"]
     assert pair.wait_terminal("m1", 60.0).status == "done"
-    assert pair.statuses("m1") == ["queued", "executing", "done"]
+    assert pair.statuses("m1") == ["executing", "done"]
 
 
 def published(effects: list[object]) -> list[messages.Ack]:
@@ -157,7 +158,7 @@ def test_a_restarted_agent_refuses_a_command_issued_before_it_started() -> None:
     assert before.status == "rejected"
     assert before.detail.startswith("issued 2.0 s before this vehicle agent started")
     assert core.status().rejected == {"before_start": 1}
-    assert log("b", WALL0 + 0.5)[0].status == "queued"
+    assert log("b", WALL0 + 0.5)[0].status == "done"
     assert [a.status for a in log("c", WALL0 - 5.0, ttl_s=2.0)] == ["expired"]
 
 
@@ -165,4 +166,4 @@ def test_a_clock_set_back_after_the_start_turns_the_check_off() -> None:
     core = VehicleCore(VehicleConfig(id="1"), 0.0, wall=WALL0)
     cmd = Command(id="a", source="ndvi", args={"record": {}}, issued_at=WALL0 - 60.0)
     acks = published(core.handle_command("log", messages.encode(cmd), 1.0, WALL0 - 50.0))
-    assert acks[0].status == "queued"
+    assert acks[0].status == "done"

@@ -28,6 +28,12 @@ def add_parser(sub: Any) -> None:
         help="route MAVLink to a ground station: udpout:HOST:14550 | udp:0.0.0.0:14550 | "
         "tcp:0.0.0.0:5790 (repeatable)",
     )  # fmt: skip
+    parser.add_argument(
+        "--mavlink-fabric", choices=("auto", "off", "read", "control"),
+        help="the autopilot's MAVLink on the fabric for `uav gcs`: read (publish it), control "
+        "(also take ground stations' MAVLink), off; auto (default): control when the vehicle "
+        "takes only signed commands, else read",
+    )  # fmt: skip
     parser.add_argument("--plugin", action="append", default=[], help="module adding commands")
     parser.add_argument(
         "--mavlink-key",
@@ -55,8 +61,11 @@ def _fleet(args: argparse.Namespace, configured: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from vehicles.agent import config as vconfig  # noqa: PLC0415 - keep `uav --help` light
+    import msgspec  # noqa: PLC0415 - keep `uav --help` light
+
+    from vehicles.agent import config as vconfig  # noqa: PLC0415
     from vehicles.agent.link import LinkError  # noqa: PLC0415
+    from vehicles.agent.registry import PluginError, load_plugins  # noqa: PLC0415
     from vehicles.agent.shell import VehicleAgent  # noqa: PLC0415
 
     try:
@@ -70,11 +79,18 @@ def run(args: argparse.Namespace) -> int:
         cfg = vconfig.replace(cfg, gcs=[*cfg.gcs, *args.gcs])
     if args.plugin:
         cfg = vconfig.replace(cfg, plugins=[*cfg.plugins, *args.plugin])
+    if args.mavlink_fabric:
+        fabric = msgspec.structs.replace(cfg.mavlink_fabric, mode=args.mavlink_fabric)
+        cfg = vconfig.replace(cfg, mavlink_fabric=fabric)
     if not cfg.id:
         raise ConfigError("the vehicle needs an id: --id ID or `id` in --config")
     profile = dataclasses.replace(session.profile_from_args(args), fleet=_fleet(args, cfg.fleet))
     session.make_config(profile)  # fail closed (credentials, no router) before anything else
     cfg = _with_authority(cfg, args)
+    try:
+        load_plugins(cfg.plugins)  # a plugin that cannot load fails before the session opens
+    except PluginError as exc:
+        raise ConfigError(str(exc)) from None
     with session.open_session(profile) as zs:
         try:
             agent = VehicleAgent(zs, cfg, trace=args.trace_executed)
@@ -82,8 +98,12 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(str(exc)) from None
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: agent.stop.set())
-        print(f"vehicle {cfg.id} ready in fleet {profile.fleet}: autopilot {cfg.autopilot}",
-              flush=True)  # fmt: skip
+        print(f"vehicle {cfg.id} online in fleet {profile.fleet}: waiting for its autopilot "
+              f"at {cfg.autopilot}", flush=True)  # fmt: skip
+        agent.on_ready = lambda: print(
+            f"vehicle {cfg.id} ready in fleet {profile.fleet}: autopilot {cfg.autopilot}",
+            flush=True,
+        )
         agent.run()
     return 0
 

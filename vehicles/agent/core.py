@@ -31,7 +31,7 @@ from fabric import keys, messages, signing
 from fabric.errors import DecodeError, InvalidKeyError
 from fabric.messages import Ack, Status, VehicleState
 from vehicles import mavlink as mav
-from vehicles.agent import router, safety, stopping
+from vehicles.agent import acks, router, safety, stopping
 from vehicles.agent.absence import SILENT, Absences
 from vehicles.agent.commands.start import SHARED_KEY as MISSION_START
 from vehicles.agent.config import SourcePolicy, VehicleConfig
@@ -127,6 +127,7 @@ class VehicleCore:
         self.streams = StreamRequests(config.rates)
         self._auto_ids = itertools.count(1)
         self._out: list[Effect] = []
+        self._acks_out = 0  # AckPublish effects in _out (one: nothing to coalesce)
         self._next_fast = now
         self._next_slow = now
         self._next_heartbeat = now
@@ -169,7 +170,7 @@ class VehicleCore:
         command's is ``uav/*/cmd/<name>``), signed in front of its payload (or in its
         put's ``attachment``)."""
         self._now = now
-        if payload[:3] == signing.FRAMED + signing.MAGIC:  # else undecodable, as any
+        if payload[:1] == signing.FRAMED:  # never a msgpack or JSON command's first byte
             try:
                 attachment, payload = signing.unframe(payload)
             except signing.SignatureError as exc:
@@ -192,6 +193,7 @@ class VehicleCore:
         if self._may_answer(source):
             self.resent_answers += 1
             self._out.append(ended[1])
+            self._acks_out += 1
         return True
 
     def _reject(
@@ -231,6 +233,7 @@ class VehicleCore:
                   source=source, detail=reason)  # fmt: skip
         out = AckPublish(ack, enc, key)  # type: ignore[arg-type]
         self._out.append(out)
+        self._acks_out += 1
         if counter not in AUTH_REFUSALS and source != INTERNAL_SOURCE:
             # a re-send gets this refusal again: were it judged anew, it might run after
             # its sender was told it would not (an unproven sender's refusals are not
@@ -489,6 +492,7 @@ class VehicleCore:
                   source=req.source, detail=eff.detail, result=eff.result)  # fmt: skip
         out = AckPublish(ack, req.encoding, req.meta.get("key"))  # type: ignore[arg-type]
         self._out.append(out)
+        self._acks_out += 1
         if ack.terminal and not req.meta.get("internal") and not req.meta.get("auto_id"):
             self._remember_end((req.source, req.id), out, req.meta.get("fingerprint", 0))
 
@@ -885,8 +889,17 @@ class VehicleCore:
         )  # fmt: skip
 
     def _drain(self) -> list[Effect]:
+        """The turn's effects, with only the acks of states that lasted (:mod:`.acks`)."""
         out, self._out = self._out, []
-        return out
+        if self._acks_out < 2:
+            self._acks_out = 0
+            return out
+        self._acks_out = 0
+        return acks.coalesce(out, _ack_ident)
+
+
+def _ack_ident(eff: Effect) -> tuple[str, str] | None:
+    return (eff.ack.source, eff.ack.id) if isinstance(eff, AckPublish) else None
 
 
 _CARRIED_MODES: dict[int, str] = {mav.CopterMode.RTL: "rtl", mav.CopterMode.LAND: "land"}
