@@ -23,11 +23,11 @@ demo: $(STAMP)
 
 # two workers: most integration tests wait on simulated flight, so they overlap well
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not slow"
 
-# the long runs too (tests marked slow: a 60 s link down, a chaos run)
+# every test, the slow ones too (a 60 s link down, a chaos run, ...)
 test-all: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff check fabric vehicles agents tests

@@ -233,14 +233,14 @@ class Client:
         handle.payload = payload = messages.encode(command, self.encoding)
         if self._redelivery is not None:  # before the put: its ack may beat us back
             self._redelivery.track((vehicle, command.id), vehicle, ttl_s)
-        self._put(publisher, payload, vehicle, name)
+        self._put(publisher, (vehicle, name), payload)
         return handle
 
-    def _put(self, publisher: zenoh.Publisher, payload: bytes, vehicle: str, name: str) -> None:
+    def _put(self, publisher: zenoh.Publisher, which: tuple[str, str], payload: bytes) -> None:
         if self.signer is None:
             publisher.put(payload)
         else:  # signed afresh each time: a re-send is no replay of an old signature
-            key = self._signed_keys[(vehicle, name)]
+            key = self._signed_keys[which]
             publisher.put(signing.frame(self.signer.sign(key, payload, time.time()), payload))
 
     def _resend(self, key: Any, sends: int) -> None:
@@ -254,8 +254,8 @@ class Client:
             return
         handle.sends = sends
         try:
-            publisher = self._publisher(handle.vehicle, handle.name)
-            self._put(publisher, handle.payload, handle.vehicle, handle.name)
+            which = (handle.vehicle, handle.name)
+            self._put(self._publisher(*which), which, handle.payload)
         except zenoh.ZError as exc:  # the session closed under us: nothing can go out
             log.info("re-sends stopped at %s %s: %s", handle.name, handle.id, exc)
             if self._redelivery is not None:

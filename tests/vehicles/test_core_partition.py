@@ -24,7 +24,8 @@ def flying(grace_s: float, rtl_after_s: float = 4.0) -> Pair:
 
 
 def vehicle_commands(pair: Pair) -> list[str]:
-    return [a.command for a in pair.issued("vehicle")]
+    """The vehicle's own commands so far (hold, rtl), each once, in order."""
+    return list(dict.fromkeys(a.command for a in pair.of("vehicle")))
 
 
 def test_a_liveliness_loss_shorter_than_the_grace_changes_nothing() -> None:
@@ -157,7 +158,7 @@ def test_a_restarted_agent_refuses_a_command_issued_before_it_started() -> None:
     assert before.status == "rejected"
     assert before.detail.startswith("issued 2.0 s before this vehicle agent started")
     assert core.status().rejected == {"before_start": 1}
-    assert log("b", WALL0 + 0.5)[0].status == "done"  # accepted (and done at once)
+    assert log("b", WALL0 + 0.5)[0].status == "done"
     assert [a.status for a in log("c", WALL0 - 5.0, ttl_s=2.0)] == ["expired"]
 
 
@@ -165,4 +166,4 @@ def test_a_clock_set_back_after_the_start_turns_the_check_off() -> None:
     core = VehicleCore(VehicleConfig(id="1"), 0.0, wall=WALL0)
     cmd = Command(id="a", source="ndvi", args={"record": {}}, issued_at=WALL0 - 60.0)
     acks = published(core.handle_command("log", messages.encode(cmd), 1.0, WALL0 - 50.0))
-    assert acks[0].status == "done"  # accepted (and done at once)
+    assert acks[0].status == "done"

@@ -193,6 +193,7 @@ class VehicleCore:
         if self._may_answer(source):
             self.resent_answers += 1
             self._out.append(ended[1])
+            self._acks_out += 1
         return True
 
     def _reject(
