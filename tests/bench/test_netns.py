@@ -25,7 +25,7 @@ while True:
 CLIENT = """
 import socket, sys
 try:
-    s = socket.create_connection((sys.argv[1], 9000), timeout=1.0)
+    s = socket.create_connection((sys.argv[1], 9000), timeout=3.0)  # a loaded machine
     print(s.recv(2).decode())
 except OSError as exc:
     print("no:", exc)

@@ -8,7 +8,7 @@ from typing import Any
 
 import msgspec
 import pytest
-from hypothesis import given
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fabric import messages as m
@@ -185,6 +185,7 @@ def test_fuzz_bytes_raise_only_decode_error(data: bytes) -> None:
     m.salvage_identity(data)
 
 
+@settings(suppress_health_check=[HealthCheck.too_slow])  # drawing is slow on a loaded machine
 @given(st.dictionaries(FIELDS, JSONISH, max_size=6), st.sampled_from(["json", "msgpack"]))
 def test_fuzz_wrong_types_raise_only_decode_error(body: dict[str, Any], enc: str) -> None:
     try:

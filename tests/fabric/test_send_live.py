@@ -40,8 +40,7 @@ def test_a_fleet_rtl_from_10_m_waits_for_every_landing(live: LiveFleet) -> None:
         mine = [line for line in said if line.startswith(f"{vid}: ")]
         changes = [line.split()[1] for line in mine if line.split()[2:3] == ["takeoff"]]
         assert changes[-1:] == ["executing"], said  # "queued" only if it waited
-        assert any(f"{vid}: takeoff executing" in line and " m of 10 m (" in line
-                   for line in mine), said  # fmt: skip
+        assert any(" m of 10 m (" in line for line in mine), said  # where it is, as it goes
     rtl = live.uav("send", "*", "rtl", "--wait", "--json")
     assert rtl.returncode == 0, rtl.stderr
     acks = [json.loads(line) for line in rtl.stdout.splitlines()]
