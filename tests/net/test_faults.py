@@ -34,12 +34,14 @@ SETTLE_S = 45.0  # a command's TTL (10 s), its re-sends, and a loaded machine
 FRESH_S = 8.0
 
 
-def checked(farm: Farm, since: float, fault: Fault) -> Outcome:
-    """The invariants over the commands issued from ``since`` to the fault's end."""
-    assert settle(farm, since, fault.ended, SETTLE_S), "commands still without an ack"
+def checked(farm: Farm, since: float, fault: Fault, until: float | None = None) -> Outcome:
+    """The invariants over the commands issued from ``since`` to the fault's end (or
+    ``until``, when that is later)."""
+    end = max(fault.ended, until or 0.0)
+    assert settle(farm, since, end, SETTLE_S), "commands still without an ack"
     assert telemetry_back(farm, fault.healed, 30.0), "telemetry did not come back"
     assert liveliness_back(farm, 30.0), "liveliness did not come back"
-    outcome = check(farm, since, fault.ended, fault.healed)
+    outcome = check(farm, since, end, fault.healed)
     assert outcome.violations() == []
     assert outcome.commands > 0
     print(f"{fault.name} ({fault.detail}): {outcome.commands} commands "
@@ -131,10 +133,14 @@ def test_the_ground_router_killed_and_restarted_loses_no_command(farm: Farm) -> 
     flying(farm, "2")
     mark = len(farm.procs["circle-2"].lines)
     since = time.time()
+    commander = farm.procs["commander"]
+    burst = len(commander.lines)
     farm.commander("burst 2 100 25")
     time.sleep(1.5)
     fault = faults.router_kill(farm, 1.0)
-    outcome = checked(farm, since, fault)
+    # the burst (4 s at 25 Hz, longer on a loaded machine) may outlast the fault
+    commander.wait_for(r"^burst done 2 100", 60, after=burst)
+    outcome = checked(farm, since, fault, time.time())
     assert outcome.commands >= 100
     assert outcome.statuses["done"] >= 100  # the burst's TTL (10 s) outlives the restart
     assert not held(farm, "2", since, time.time())
