@@ -32,6 +32,8 @@ import zenoh
 from fabric import discovery, keys, messages, signing
 from fabric.errors import DecodeError, FabricError, InvalidKeyError
 from fabric.messages import Ack, Command, Encoding, Telemetry, VehicleState
+from fabric.redelivery import Redelivery
+from fabric.resend import ResendPolicy
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +47,29 @@ class AckTimeoutError(FabricError):
 
 _HANDLES = threading.Lock()  # guards every handle's acks and callbacks (rarely contended)
 MAX_CACHED_KEYS = 256
+DEFAULT_RESEND = ResendPolicy()
+
+
+class GuardedCallback:
+    """A user's callback run on zenoh's threads: an exception it raises stays here. The
+    first is logged with its context (where, which callback) and traceback; later ones
+    are only counted in ``errors``, so a broken callback does not log on every sample."""
+
+    def __init__(self, callback: Callable[..., object], where: str) -> None:
+        self.callback = callback
+        self.where = where
+        self.errors = 0
+        self.name = getattr(callback, "__qualname__", None) or type(callback).__qualname__
+
+    def __call__(self, *args: Any, at: str = "") -> None:
+        """Run the callback on ``args`` (``at``: the key of the sample it is given)."""
+        try:
+            self.callback(*args)
+        except Exception:  # user code: it must not unwind into zenoh's thread
+            self.errors += 1
+            if self.errors == 1:
+                log.exception("callback %s on %s raised; logged once, later errors are "
+                              "counted only", self.name, at or self.where)  # fmt: skip
 
 
 class CommandHandle:
@@ -62,6 +87,9 @@ class CommandHandle:
         self._gate = threading.Lock()
         self._gate.acquire()
         self._callbacks: list[Callable[[Ack], None]] = []
+        self.payload = b""  # as first sent (unsigned): a re-send puts these bytes again
+        self.sends = 1  # times put (re-sends included)
+        self.unanswered = False  # its TTL ended with no ack at all: the client's expired
 
     @property
     def id(self) -> str:
@@ -90,11 +118,13 @@ class CommandHandle:
         return ack
 
     def add_done_callback(self, callback: Callable[[Ack], None]) -> None:
+        guarded = GuardedCallback(callback, f"the ack of {self.name} {self.id} from "
+                                            f"vehicle {self.vehicle}")  # fmt: skip
         with _HANDLES:
             if self._terminal is None:
-                self._callbacks.append(callback)
+                self._callbacks.append(guarded)
                 return
-        callback(self.wait(0))
+        guarded(self.wait(0))
 
     def _deliver(self, ack: Ack) -> None:
         with _HANDLES:
@@ -139,7 +169,10 @@ class Client:
         priority: int = 0,
         encoding: Encoding = "msgpack",
         signer: signing.Signer | None = None,
+        resend: ResendPolicy | None = DEFAULT_RESEND,
     ) -> None:
+        """``resend``: when an unanswered command is sent again (``fabric.resend``);
+        None: never."""
         self.session = session
         self.source = keys.validate_name(source, "source")
         if signer is not None and signer.source != self.source:
@@ -155,10 +188,14 @@ class Client:
         # one declared publisher per command key: cheaper per put than a key string, and
         # the key is validated once, not on every send
         self._publishers: dict[tuple[str, str], zenoh.Publisher] = {}
+        self._signed_keys: dict[tuple[str, str], str] = {}
         self._ack_vehicles: dict[str, str] = {}  # ack key -> vehicle
         self._subs: list[Any] = [
             session.declare_subscriber(keys.ack(keys.ALL, self.source), self._on_ack)
         ]
+        self._redelivery = (
+            None if resend is None else Redelivery(session, self._resend, self._expire, resend)
+        )
 
     # --- commands ------------------------------------------------------------------------
 
@@ -193,13 +230,50 @@ class Client:
         handle = CommandHandle(vehicle, name, command)
         with self._lock:
             self._pending[(vehicle, command.id)] = handle
-        payload = messages.encode(command, self.encoding)
+        handle.payload = payload = messages.encode(command, self.encoding)
+        if self._redelivery is not None:  # before the put: its ack may beat us back
+            self._redelivery.track((vehicle, command.id), vehicle, ttl_s)
+        self._put(publisher, (vehicle, name), payload)
+        return handle
+
+    def _put(self, publisher: zenoh.Publisher, which: tuple[str, str], payload: bytes) -> None:
         if self.signer is None:
             publisher.put(payload)
-        else:
-            key = str(publisher.key_expr)
+        else:  # signed afresh each time: a re-send is no replay of an old signature
+            key = self._signed_keys[which]
             publisher.put(signing.frame(self.signer.sign(key, payload, time.time()), payload))
-        return handle
+
+    def _resend(self, key: Any, sends: int) -> None:
+        """Put an unanswered command again (on the redelivery thread); a fleet command
+        goes again to each vehicle that owes an answer, on its own key."""
+        with self._lock:
+            handle = self._pending.get(key)
+        if handle is None:  # answered meanwhile
+            if self._redelivery is not None:
+                self._redelivery.forget(key)
+            return
+        handle.sends = sends
+        try:
+            which = (handle.vehicle, handle.name)
+            self._put(self._publisher(*which), which, handle.payload)
+        except zenoh.ZError as exc:  # the session closed under us: nothing can go out
+            log.info("re-sends stopped at %s %s: %s", handle.name, handle.id, exc)
+            if self._redelivery is not None:
+                self._redelivery.close()
+
+    def _expire(self, key: Any, sends: int) -> None:
+        """The TTL of ``key`` ended with no ack at all: the client reports it expired."""
+        with self._lock:
+            handle = self._pending.pop(key, None)
+        if handle is None:
+            return
+        handle.unanswered = True
+        ttl = handle.command.ttl_s or 0.0
+        detail = (f"no answer from vehicle {handle.vehicle} within its ttl of {ttl:g} s "
+                  f"(sent {sends} times): it will not run now, though it may have run "
+                  "with its acks lost")  # fmt: skip
+        handle._deliver(Ack(id=handle.id, command=handle.name, status="expired",
+                            vehicle=handle.vehicle, source=self.source, detail=detail))  # fmt: skip
 
     def _publisher(self, vehicle: str, name: str) -> zenoh.Publisher:
         publisher = self._publishers.get((vehicle, name))
@@ -208,8 +282,10 @@ class Client:
             if len(self._publishers) >= MAX_CACHED_KEYS:
                 oldest = next(iter(self._publishers))
                 self._publishers.pop(oldest).undeclare()
+                self._signed_keys.pop(oldest, None)
             publisher = self.session.declare_publisher(key, congestion_control=BLOCK)
             self._publishers[(vehicle, name)] = publisher
+            self._signed_keys[(vehicle, name)] = key  # what a signature names, kept as str
         return publisher
 
     def send_fleet(
@@ -233,6 +309,10 @@ class Client:
                 self._pending[(vehicle, command.id)] = handle
         key = keys.cmd(keys.ALL, messages.canonical_command(name))
         payload = messages.encode(command, self.encoding)
+        for vehicle, handle in handles.items():
+            handle.payload = payload
+            if self._redelivery is not None:
+                self._redelivery.track((vehicle, command.id), vehicle, ttl_s)
         if self.signer is not None:
             payload = signing.frame(self.signer.sign(key, payload, time.time()), payload)
         self.session.put(key, payload, congestion_control=BLOCK)
@@ -256,6 +336,8 @@ class Client:
             else:
                 handle = self._pending.get((vehicle, ack.id))
         if handle is not None:
+            if self._redelivery is not None:
+                self._redelivery.acked((vehicle, ack.id), ack.terminal)
             handle._deliver(ack)
 
     def _genuine(self, key: str, payload: bytes, attachment: zenoh.ZBytes | None) -> bool:
@@ -291,6 +373,7 @@ class Client:
     ) -> zenoh.Subscriber[None]:
         """Telemetry of one vehicle or ``'*'``, one topic or ``'*'``; decoded samples."""
         key = keys.telemetry(vehicle, topic)
+        user = GuardedCallback(callback, key)
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -300,11 +383,17 @@ class Client:
             except (DecodeError, InvalidKeyError, KeyError) as exc:
                 log.warning("dropping telemetry on %s: %s", sample.key_expr, exc)
                 return
-            callback(parsed.vehicle, parsed.name, value)
+            user(parsed.vehicle, parsed.name, value, at=str(sample.key_expr))
 
         sub = self.session.declare_subscriber(key, on_sample)
         self._subs.append(sub)
         return sub
+
+    def unsubscribe(self, sub: zenoh.Subscriber[None]) -> None:
+        """Undeclare a subscription :meth:`subscribe_telemetry` made (once; later: nothing)."""
+        if sub in self._subs:
+            self._subs.remove(sub)
+            sub.undeclare()
 
     def states(self, vehicle: str = keys.ALL, timeout_s: float = 2.0) -> dict[str, VehicleState]:
         """Query ``uav/<id>/state`` (``'*'`` for the fleet): state per vehicle that answered."""
@@ -332,6 +421,8 @@ class Client:
         return discovery.snapshot(self.session, timeout_s)[0]
 
     def close(self) -> None:
+        if self._redelivery is not None:
+            self._redelivery.close()
         for publisher in self._publishers.values():
             publisher.undeclare()
         self._publishers.clear()

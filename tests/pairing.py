@@ -49,14 +49,19 @@ class Pair:
         dt: float = 0.02,
         registry: Registry = REGISTRY,
         late_texts: bool = True,
+        grace_s: float = 0.0,
     ) -> None:
+        """``grace_s``: the config's ``controller_loss.grace_s`` (0 here, so that the
+        controller-loss tests see a liveliness loss count at once; the grace has its own)."""
         self.t = 0.0
         self.late_texts = late_texts  # STATUSTEXTs a step after the rest, as ArduPilot does
         self._held: list[Any] = []
         self.drop_heartbeats = 0  # lose the autopilot's next N heartbeats on the way
         self.dt = dt
         self.sim = SimVehicle(sim or SimConfig(sysid=1, ekf_delay_s=3.0), 0.0)
-        self.config = with_operator(config or VehicleConfig(id="1", system_id=1, arm_wait_s=30.0))
+        config = with_operator(config or VehicleConfig(id="1", system_id=1, arm_wait_s=30.0))
+        loss = msgspec.structs.replace(config.controller_loss, grace_s=grace_s)
+        self.config = msgspec.structs.replace(config, controller_loss=loss)
         self.core = VehicleCore(self.config, 0.0, registry)
         self.signers = {
             name: signing.Signer(name, signing.decode_key(policy.key))
@@ -184,6 +189,14 @@ class Pair:
     def of(self, source: str) -> list[Ack]:
         return [a for a in self.acks if a.source == source]
 
+    def issued(self, source: str) -> list[Ack]:
+        """The commands of ``source`` that were answered, in order: each one's first ack
+        (``queued`` only if it waited: see ``vehicles.agent.acks``)."""
+        first: dict[str, Ack] = {}
+        for a in self.of(source):
+            first.setdefault(a.id, a)
+        return list(first.values())
+
     def status(self) -> messages.Status:
         """The newest ``status`` telemetry sample."""
         sample = next(t.sample for t in reversed(self.telemetry) if t.topic == "status")
@@ -218,20 +231,42 @@ class Pair:
 
 def check_lives(pair: Pair, final: bool) -> None:
     """Every command's acks so far are one life: refused (rejected, expired) on arrival
-    until accepted, then queued, maybe executing, and at most one terminal ack after which
-    nothing comes but refusals of other commands sent under the same id; ``final``: every
-    accepted command has ended."""
+    until accepted, then queued, maybe executing, and one terminal ack, each shown only if
+    it lasted beyond the turn it began in (an accepted command that ends in the turn it
+    arrives shows its terminal ack alone); after the terminal nothing comes but refusals
+    of other commands sent under the same id, and the terminal ack itself again (the same
+    one, answering a re-send). ``final``: every accepted command has ended."""
     history: dict[tuple[str, str], list[str]] = {}
+    seen_acks: set[int] = set()
     for ack in pair.acks:
+        if id(ack) in seen_acks:
+            continue  # answered again to a re-send: the same ack, not another life
+        seen_acks.add(id(ack))
         history.setdefault((ack.source, ack.id), []).append(ack.status)
     for key, seen in history.items():
-        refused = seen.index("queued") if "queued" in seen else len(seen)
-        assert set(seen[:refused]) <= {"rejected", "expired"}, (key, seen)
-        life = seen[refused:]
-        if not life:
-            continue
-        end = next((i for i, s in enumerate(life) if s in messages.TERMINAL), len(life))
-        assert set(life[end + 1 :]) <= {"rejected"}, (key, seen)  # the id reused: refused
-        assert life[:end] in (["queued"], ["queued", "executing"]), (key, seen)
+        lives = _lives(seen)
+        assert all(life[-1] in messages.TERMINAL for life in lives[:-1]), (key, seen)
+        accepted = [i for i, life in enumerate(lives) if life not in (["rejected"], ["expired"])]
+        assert len(accepted) <= 1, (key, seen)  # one life per id: never run twice
+        if accepted:
+            assert all(life == ["rejected"] for life in lives[accepted[0] + 1 :]), (key, seen)
         if final:
-            assert end < len(life), (key, seen)
+            assert lives[-1][-1] in messages.TERMINAL, (key, seen)
+
+
+def _lives(seen: list[str]) -> list[list[str]]:
+    """``seen`` cut into lives: each ``queued``? ``executing``? then a terminal status."""
+    lives: list[list[str]] = []
+    i = 0
+    while i < len(seen):
+        life = []
+        for state in ("queued", "executing"):
+            if i < len(seen) and seen[i] == state:
+                life.append(seen[i])
+                i += 1
+        if i < len(seen):
+            assert seen[i] in messages.TERMINAL, seen
+            life.append(seen[i])
+            i += 1
+        lives.append(life)
+    return lives

@@ -13,6 +13,8 @@ from msgspec import Meta, Struct
 from fabric import signing
 
 OnStop = Literal["rtl", "land", "hold"]  # what a stopping agent has an airborne copter do
+# the MAVLink stream on the fabric: auto = control when only signed commands are taken
+MavlinkFabricMode = Literal["auto", "off", "read", "control"]
 
 
 class ConfigFileError(Exception):
@@ -32,6 +34,9 @@ class ControllerLoss(Struct, forbid_unknown_fields=True, frozen=True):
     """When the source holding motion control disappears: hold, then RTL."""
 
     rtl_after_s: Annotated[float, Meta(ge=0)] = 10.0
+    # a source's liveliness gone this long counts as its loss (ArduPilot's FS_GCS_TIMEOUT,
+    # 5 s): a router restart or a short partition drops every token for about a second
+    grace_s: Annotated[float, Meta(ge=0, le=60)] = 5.0
     # ground stations: their loss is not followed by RTL, and their motion commands may
     # take over from the vehicle's own hold or RTL
     gcs_sources: list[str] = msgspec.field(default_factory=lambda: ["operator"])
@@ -95,6 +100,18 @@ class Authority(Struct, forbid_unknown_fields=True, frozen=True):
     sources: dict[str, SourcePolicy] = {}
 
 
+class MavlinkFabric(Struct, forbid_unknown_fields=True, frozen=True):
+    """The autopilot's MAVLink stream on the fabric, for ground stations behind ``uav gcs``:
+    ``read`` publishes it on uav/<id>/mavlink/from; ``control`` also writes what arrives
+    on uav/<id>/mavlink/to to the autopilot; ``auto`` is ``control`` when the vehicle takes
+    only signed commands (the secure setup: /to then needs a trusted ground station's
+    signature, and the router lets only operators publish there), else ``read``."""
+
+    mode: MavlinkFabricMode = "auto"
+    stream_hz: Annotated[float, Meta(gt=0, le=400)] = 10.0  # each telemetry message, at most
+    batch_bytes: Annotated[int, Meta(ge=0, le=65_536)] = 8192  # a put's frames; 0: one each
+
+
 class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     id: str = ""
     fleet: str = ""  # its fleet (zenoh namespace fleet/<fleet>); "": --fleet, else "default"
@@ -114,6 +131,7 @@ class VehicleConfig(Struct, forbid_unknown_fields=True, frozen=True):
     spray_pwm: tuple[int, int] = (1000, 2000)
     plugins: list[str] = []
     gcs: list[str] = []  # ground-station endpoints of the agent's MAVLink router (--gcs)
+    mavlink_fabric: MavlinkFabric = MavlinkFabric()  # the MAVLink stream on the fabric
     log_path: str = ""  # flight log (JSON lines); "" = $XDG_STATE_HOME/uav-fabric/flight-<id>.log
     on_stop: OnStop = "rtl"  # the agent stopping while airborne: commanded first (stopping.py)
     stop_wait_s: Annotated[float, Meta(ge=0, le=60)] = 3.0  # for the autopilot to show its mode
@@ -134,13 +152,18 @@ def load(path: str | None, **overrides: object) -> VehicleConfig:
     authority's key files are read, so that the config holds every key it names."""
     raw = _parse(path) if path else {}
     raw.update({k: v for k, v in overrides.items() if v is not None})
+    return build(raw, Path(path).parent if path else Path.cwd(), path or "flags")
+
+
+def build(raw: dict[str, object], base: Path, where: str) -> VehicleConfig:
+    """A config from parsed settings; key files are relative to ``base``, errors name
+    ``where``."""
     try:
         config = msgspec.convert(raw, VehicleConfig)
     except msgspec.ValidationError as exc:
-        raise ConfigFileError(f"{path or 'flags'}: {exc}") from None
-    base = Path(path).parent if path else Path.cwd()
-    config = replace(config, mavlink_key=_mavlink_key(config, base, path or "flags"))
-    return replace(config, authority=resolve_keys(config.authority, base, path or "flags"))
+        raise ConfigFileError(f"{where}: {exc}") from None
+    config = replace(config, mavlink_key=_mavlink_key(config, base, where))
+    return replace(config, authority=resolve_keys(config.authority, base, where))
 
 
 def _mavlink_key(config: VehicleConfig, base: Path, where: str) -> str:
@@ -179,6 +202,11 @@ def resolve_keys(authority: Authority, base: Path, where: str) -> Authority:
             raise ConfigFileError(str(exc)) from None
         sources[name] = policy
     return msgspec.structs.replace(authority, sources=sources)
+
+
+def settings(path: str) -> dict[str, object]:
+    """The settings of a TOML or JSON file, parsed but not checked."""
+    return _parse(path)
 
 
 def _parse(path: str) -> dict[str, object]:

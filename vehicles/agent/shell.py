@@ -9,7 +9,8 @@ letting go (the autopilot gets messages in the core's order; a write never block
 empties the outbox — acks, telemetry, log records, in the order the core made them —
 because a put may block and zenoh's threads must not. The loop also reads the autopilot
 link, runs the core's timers, flushes what the link did not take at once, and reconnects
-the link with exponential backoff (0.5 s doubling to 5 s), telling the core when it dropped.
+the link with exponential backoff (:mod:`vehicles.agent.reconnect`: 0.5 s doubling to 5 s,
+and a log line for what it sees, not for every attempt), telling the core when it dropped.
 
 Under a flood (thousands of commands from invented sources) the outbox grows faster than
 it empties; the loop then publishes at most ``PUBLISH_BATCH`` of it per turn, between
@@ -56,7 +57,7 @@ from fabric.endpoint import VehicleEndpoint, delivery
 from fabric.messages import AgentIdentity, AgentStatus, LogRecord, VehicleState
 from fabric.session import fleet_of
 from vehicles import mavlink as mav
-from vehicles.agent import mavsigning, registry
+from vehicles.agent import fabricport, mavsigning, registry
 from vehicles.agent.commands import library, queries
 from vehicles.agent.config import VehicleConfig
 from vehicles.agent.core import AckPublish, Effect, Executed, MavOut, TelemetryOut, VehicleCore
@@ -70,9 +71,9 @@ from vehicles.agent.link import (
     open_transport,
     parse_endpoint,
 )
+from vehicles.agent.reconnect import Reconnect
 
 log = logging.getLogger(__name__)
-BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 5.0)
 PUBLISH_BATCH = 256  # outbox entries published per turn of the loop at most
 BACKLOG = 64  # outbox entries beyond which telemetry skips the queue
 CONTROL_TOPIC = "control"  # uav/<id>/data/vehicle/control: stop_agents notices
@@ -85,9 +86,21 @@ def default_log_path(vehicle: str) -> Path:
 
 
 class VehicleAgent:
-    def __init__(self, session: zenoh.Session, config: VehicleConfig, *, trace: bool = False):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        config: VehicleConfig,
+        *,
+        trace: bool = False,
+        directory: Directory | None = None,
+        vacant: bool = False,
+    ):
+        """``directory``: a liveliness view shared with other agents of this process, which
+        calls ``_on_liveliness`` for this one (else the agent makes its own); ``vacant``:
+        the caller already found the id vacant (:func:`fabric.presence.check_vacant`)."""
         fleet = fleet_of(session)
-        presence.check_vacant(session, config.id, fleet)  # before our own token and queryable
+        if not vacant:
+            presence.check_vacant(session, config.id, fleet)  # before our token and queryable
         registry.load_plugins(config.plugins)
         assert library.MODULES  # the built-in commands are registered
         self.session = session
@@ -110,8 +123,12 @@ class VehicleAgent:
         self._unkeyed = mavsigning.UnkeyedWatch()
         self.codec = self._new_codec(config.system_id or 1)
         self._retry_at = 0.0
-        self._backoff = 0
+        self.reconnect = Reconnect(str(self.endpoint_spec))
+        # called once, on the loop thread, when the autopilot is first heard (the CLI's
+        # "ready" line: commands can run from then on)
+        self.on_ready: Callable[[], None] | None = None
         self.gcs = GcsPorts(config.gcs) if config.gcs else None  # the MAVLink router
+        self.gcs = fabricport.attach(session, config, fleet, self.gcs)  # and uav gcs
         self.log_path = Path(config.log_path) if config.log_path else default_log_path(config.id)
         self.flight_log = FlightLog(self.log_path, config.log_max_bytes, config.log_keep)
         self.identity = AgentIdentity(host=socket.gethostname(), pid=os.getpid(),
@@ -122,7 +139,8 @@ class VehicleAgent:
         self.endpoint = VehicleEndpoint(
             session, config.id, self._on_command, self._state, sequence=trace, direct=True
         )
-        self.directory = Directory(session, self._on_liveliness)
+        self._own_directory = directory is None
+        self.directory = directory or Directory(session, self._on_liveliness)
         self._echo = session.declare_subscriber(
             keys.data(config.id, "bench", "ping"), delivery(self._on_ping, direct=True)
         ) if trace else None  # fmt: skip
@@ -262,6 +280,13 @@ class VehicleAgent:
             fds += self.gcs.fds()
             pending += self.gcs.writable()
         readable, writable, _ = select.select(fds, pending, [], min(timeout, 0.5))
+        self.serve(readable, writable)
+
+    def serve(self, readable: list[Any], writable: list[Any]) -> None:
+        """A turn's work once the wait is over: what is ready in ``readable`` and
+        ``writable`` (this agent's wake-up socket, link and ground-station ports), the
+        core's timers, and what they left to publish."""
+        link = self.link
         if self._wake_r in readable:
             self._drain_wake()
         if self.gcs is not None:
@@ -305,27 +330,35 @@ class VehicleAgent:
         try:
             link = open_transport(self.endpoint_spec)
         except LinkError as exc:
-            delay = BACKOFF_S[min(self._backoff, len(BACKOFF_S) - 1)]
-            self._backoff += 1
-            self._retry_at = time.monotonic() + delay
-            if self._backoff == 1:
-                log.warning("%s; retrying with backoff", exc)
+            self._link_failed(exc)
             return
+        self._link_opened(link)
+
+    def _link_failed(self, exc: LinkError) -> None:
+        self._say(self.reconnect.refused(str(exc), time.monotonic()))
+        self._retry_at = self.reconnect.retry_at
+
+    def _link_opened(self, link: Transport) -> None:
         with self.lock:
             self.link = link
             self._link_error = ""
-        self._backoff = 0
+        self.reconnect.opened(time.monotonic())
         self._retry_at = 0.0
         log.info("connected to the autopilot at %s", self.endpoint_spec)
 
+    @staticmethod
+    def _say(line: str | None) -> None:
+        if line:
+            log.warning("%s", line)
+
     def _drop_link(self, reason: str) -> None:
-        log.warning("autopilot link %s dropped: %s", self.endpoint_spec, reason)
+        self._say(self.reconnect.closed(reason, time.monotonic()))
         with self.lock:
             if self.link is not None:
                 self.link.close()
             self.link = None
             self._link_error = ""
-            self._retry_at = time.monotonic() + BACKOFF_S[0]
+            self._retry_at = self.reconnect.retry_at
             self._dispatch(self.core.handle_link_down(time.monotonic()))
 
     def _flush_link(self) -> None:
@@ -343,6 +376,8 @@ class VehicleAgent:
         except LinkClosedError as exc:
             self._link_error = self._link_error or str(exc)
             return
+        if data:
+            self._say(self.reconnect.heard(time.monotonic()))
         msgs = self.codec.parse(data)
         with self.lock:
             was_up = self.core.model.link_up
@@ -354,6 +389,11 @@ class VehicleAgent:
                 self._key_autopilot(self.mavsign, was_up, sysid)
             else:
                 self._unkeyed.check(self.codec)
+            ready = self.on_ready if self.core.model.link_up else None
+            if ready is not None:
+                self.on_ready = None
+        if ready is not None:
+            ready()
         if self.gcs is not None:
             self.gcs.router.agent_is(sysid or self.codec.src_system)
             self.gcs.from_autopilot(msgs)
@@ -394,7 +434,8 @@ class VehicleAgent:
     # --- what the loop thread publishes -------------------------------------------------
 
     def _publish_ack(self, eff: AckPublish) -> None:
-        eff.ack.at = time.time()
+        if not eff.ack.at:  # a terminal ack sent again to a re-send keeps its time
+            eff.ack.at = time.time()
         self.endpoint.publish_ack(eff.ack, eff.encoding, eff.key, self.core.fleet)
 
     def _trace(self, eff: Executed, written: float, received: float | None) -> None:
@@ -424,7 +465,8 @@ class VehicleAgent:
         self.conflicts.close()
         if self._echo is not None:
             self._echo.undeclare()
-        self.directory.close()
+        if self._own_directory:
+            self.directory.close()
         self.endpoint.close()
         with self.lock:
             if self.link is not None:
