@@ -20,6 +20,7 @@ nothing to find (black, saturated, bare soil, 1x1) yields a detection with no ro
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 from typing import Literal
 
 import numpy as np
@@ -159,15 +160,17 @@ def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> R
     empty = RowDetection(w, h, "default", (), None, model.confidence, model)
     if model.confidence < min_confidence:
         return empty
-    sx, sy = _scale(frame)
+    sx = _scale(frame)[0]
     ks = model.row_offsets
-    xs = (_ends(model.row_x) + 0.5) * sx - 0.5
+    xs = model.row_x @ _ends()
+    if sx != 1.0:
+        xs = (xs + 0.5) * sx - 0.5
     inside = (xs >= 0.0) & (xs <= w - 1)
-    share = inside.mean(axis=1)
+    share = np.add.reduce(inside, axis=1) / inside.shape[1]  # no wrapper: (K, 32) is tiny
     keep = np.flatnonzero(share >= 0.25)
     if keep.size == 0:
         return empty
-    ys = (_SAMPLE_ROWS + 0.5) * sy - 0.5
+    ys = _sample_ys(h)
     # One (rows, samples, 2) array; each row's points are a view of its visible run (a row
     # leaving and re-entering the frame keeps the clipped points in between).
     pts = np.empty((len(keep), len(ys), 2))
@@ -190,13 +193,27 @@ def _from_model(frame: U8, model: rowmodel.RowModel, min_confidence: float) -> R
     return RowDetection(w, h, "default", rows, near, model.confidence, model)
 
 
-def _ends(x: F64) -> F64:
-    """(K, 32) x at ``_SAMPLE_ROWS`` from (K, 30) x at the band centres: the end rows
-    extended along the end segments."""
+@cache
+def _ends() -> F64:
+    """(30, 32): x at ``_SAMPLE_ROWS`` from x at the band centres (``x @ _ends()``), the end
+    rows extended along the end segments."""
     c = rowmodel.BAND_CENTRES
-    top = x[:, :1] + (x[:, 1:2] - x[:, :1]) * (_SAMPLE_ROWS[0] - c[0]) / (c[1] - c[0])
-    bottom = x[:, -1:] + (x[:, -1:] - x[:, -2:-1]) * (_SAMPLE_ROWS[-1] - c[-1]) / (c[-1] - c[-2])
-    return np.concatenate([top, x, bottom], axis=1)
+    out = np.zeros((len(c), len(_SAMPLE_ROWS)))
+    out[:, 1:-1] = np.eye(len(c))
+    top = (_SAMPLE_ROWS[0] - c[0]) / (c[1] - c[0])
+    bottom = (_SAMPLE_ROWS[-1] - c[-1]) / (c[-1] - c[-2])
+    out[0, 0], out[1, 0] = 1.0 - top, top
+    out[-1, -1], out[-2, -1] = 1.0 + bottom, -bottom
+    out.setflags(write=False)
+    return out
+
+
+@cache
+def _sample_ys(height: int) -> F64:
+    """(32,) the frame rows of ``_SAMPLE_ROWS``."""
+    out: F64 = (_SAMPLE_ROWS + 0.5) * (height / rowmodel.WORK_HEIGHT) - 0.5
+    out.setflags(write=False)
+    return out
 
 
 def _from_lines(frame: U8, lines: list[hough.Line]) -> RowDetection:

@@ -152,7 +152,7 @@ def vegetation(frame: U8) -> F32:
     weighs a sunlit leaf several times a shaded one and lets bright soil pull a row's centre
     (CRDLD development images: mean 0.494 -> 0.505 with the detector before this one)."""
     img = np.ascontiguousarray(_work_image(frame[:, :, :3]))
-    sums = img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3).sum(axis=1, dtype=np.uint16)
+    sums = np.add.reduce(img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3), axis=1, dtype=np.uint16)
     # one small product gives each cell's excess green and its brightness (B, G, R or R, G, B:
     # the outer channels weigh alike)
     both = sums.reshape(N_BANDS * WORK_WIDTH, 3).astype(np.float32) @ _EXG_SUM
@@ -204,7 +204,9 @@ def _support(veg: F32, lines: rowlines.Lines) -> tuple[F64, F64]:
     contrast = (lines.mass - beside) / (lines.mass + beside + VEG_FLOOR)
     along = np.asarray(cv2.blur(contrast, (CONTRAST_BANDS, 1)), np.float64)
     scale = 1.0 / CONTRAST_FULL
-    return np.clip(contrast * scale, 0.0, 1.0), np.clip(along * scale, 0.0, 1.0)
+    # np.minimum / np.maximum: np.clip's wrapper costs more than the work on (K, 30)
+    return (np.minimum(np.maximum(contrast * scale, 0.0), 1.0),
+            np.minimum(np.maximum(along * scale, 0.0), 1.0))  # fmt: skip
 
 
 def _confidence(support: F64, x: F64, comb_score: float) -> float:
