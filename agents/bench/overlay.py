@@ -10,7 +10,8 @@ above 200: sun flare, bright stones), else ``clear rows``.
 
 An overlay is the frame with the ground truth in red and the detected rows in cyan (the
 tracked centre row yellow), its name, score and confidence written on it; PNG, at most
-320 pixels wide.
+320 pixels wide. ``typical`` tiles one failure per group (the group's median failure) into
+one small picture, three tiles a row.
 
 Importing this module is cheap (numpy and OpenCV load inside the functions).
 """
@@ -41,6 +42,8 @@ GREEN = 0.1
 DARK = 70
 WHITE = 200
 MAX_WIDTH = 320
+TILE = 160  # px, the side of a tile of ``typical``
+COLUMNS = 3
 
 
 def group(frame: Any) -> str:
@@ -127,3 +130,33 @@ def write(
         cv2.imwrite(str(path), draw(frame, truth, det, caption))
         written.append(path)
     return written
+
+
+def typical(
+    results: Sequence[Scored], right: float, see: Callable[[Scored], tuple[Any, Any, Any]]
+) -> Any | None:
+    """One tile per group with failures (score < ``right``): the group's median failure,
+    drawn (``draw``, captioned with its name, group and score) and scaled to ``TILE`` px
+    square, ``COLUMNS`` tiles a row in ``GROUPS`` order: (h, w, 3) uint8, or None without
+    failures. ``see`` gives a result's frame, ground truth and detection."""
+    import cv2  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    failed: dict[str, list[Scored]] = {g: [] for g in GROUPS}
+    for r in results:
+        frame = cv2.imread(str(r.path), cv2.IMREAD_COLOR) if r.score < right else None
+        if frame is not None:
+            failed[group(frame)].append(r)
+    tiles = []
+    for name, members in failed.items():
+        if not members:
+            continue
+        r = sorted(members, key=lambda m: m.score)[(len(members) - 1) // 2]
+        frame, truth, det = see(r)
+        img = draw(frame, truth, det, f"{r.name} {name}: {r.score:.2f}")
+        tiles.append(cv2.resize(img, (TILE, TILE), interpolation=cv2.INTER_AREA))
+    if not tiles:
+        return None
+    tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % COLUMNS)
+    rows = [np.hstack(tiles[i : i + COLUMNS]) for i in range(0, len(tiles), COLUMNS)]
+    return np.vstack(rows)

@@ -9,7 +9,8 @@ same matching for both: CRBD's ground truth is a comb, every row of it in view c
 a table of precision and recall against the confidence threshold (an image is right when
 it scores at least 0.5, accepted when its confidence reaches the threshold); and the
 failures (images under 0.5) grouped by what the image shows (``agents.bench.overlay``).
-``--overlays OUT`` writes PNGs of the detections over the worst frames.
+``--overlays OUT`` writes PNGs of the detections over the worst frames, and
+``typical-failures.png`` there: each failure group's median failure, tiled.
 
 Importing this module is cheap: numpy, OpenCV and the detector load when it runs.
 """
@@ -33,6 +34,7 @@ DATASETS = ("crbd", "crdld")
 THRESHOLDS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.5)
 RIGHT = 0.5  # an image scoring this or more is a right detection
 WORST = 12
+TYPICAL = "typical-failures.png"  # in the overlays' folder: each group's median failure
 
 
 class ScoreError(Exception):
@@ -211,7 +213,18 @@ def run(
         chosen = sorted(results, key=lambda r: r.score)[:worst]
         written = overlay.write(chosen, overlays, see)
         lines += ["", f"wrote {len(written)} overlays of the worst frames to {overlays}"]
+        lines += _write_typical(overlay.typical(results, RIGHT, see), overlays / TYPICAL)
     return lines
+
+
+def _write_typical(picture: Any, path: Path) -> list[str]:
+    import cv2  # noqa: PLC0415
+
+    if picture is None:
+        return []
+    # 5 bits a channel and the strongest compression: small enough for the docs (~0.2 MB)
+    cv2.imwrite(str(path), picture & 0xF8, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    return [f"wrote each failure group's median failure to {path}"]
 
 
 def _check_paths(args: argparse.Namespace) -> None:

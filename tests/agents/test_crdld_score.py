@@ -116,6 +116,26 @@ def test_score_command_on_a_crdld_folder(
     assert cv2.imread(str(pngs[0])).shape[1] <= 320
 
 
+def test_typical_failures_tile_each_groups_median_failure(tmp_path: Path) -> None:
+    """One tile per group with failures, the group's median failure; none without any."""
+    from agents.bench import overlay
+
+    _crdld_folder(tmp_path / "crdld")
+    items = score.samples("crdld", tmp_path / "crdld")
+    done = [score.score_one(s, "default") for s in items]
+    by_name = {s.name: s for s in items}
+
+    def see(r: overlay.Scored) -> tuple[object, object, object]:
+        frame = score.load(by_name[r.name])
+        return frame, by_name[r.name].truth, score.detect(frame, "default")
+
+    assert overlay.typical(done, 0.0, see) is None  # nothing scores under 0
+    picture = overlay.typical(done, 1.01, see)  # everything fails: both in one group
+    assert picture is not None
+    assert picture.shape == (overlay.TILE, overlay.COLUMNS * overlay.TILE, 3)
+    assert picture[:, overlay.TILE :].max() == 0  # one tile, the rest blank
+
+
 def test_score_command_on_a_crbd_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     images, gt = tmp_path / "images", tmp_path / "gt"
     images.mkdir()
