@@ -3,11 +3,13 @@ by band, free to bend.
 
 Theory of operation
 -------------------
-The straight comb of the vanishing-point search (``agents.vision.vanishing``, refitted by
-``agents.vision.rowlines``) gives the spacing ``d(v)``. Rows bend, though: a field that
+The spectral spacing search (``agents.vision.spacing``: perspective models scored over
+coarse band spectra) gives a first spacing ``d(v)``; starting instead from the
+vanishing-point comb's (``agents.vision.vanishing``) scores CRBD 0.827 against 0.843, since
+the comb's spacing is a straight line in v and CRBD's lens bends it. Rows bend too: a field that
 curves or slopes bends them most in the far field, where the ground per image row is
 longest. The row nearest the image centre and the spacing are therefore followed band by
-band (4 image rows) in the 320x240 work image:
+band (8 image rows) in the 320x240 work image:
 
 1. Each band is resampled in row units ``u = (x - c) / d`` (the rows fall on integers) and
    demodulated with a Gaussian-windowed cosine/sine pair two spacings wide; the phase gives
@@ -22,10 +24,8 @@ band (4 image rows) in the 320x240 work image:
    on each and smoothed; the centre row is the result, and the neighbours' distance,
    averaged with ``d(v)``, is the final spacing.
 
-Everything works on (60, <= 193) float32 arrays with precomputed kernels; the only Python
-loop is the 60-step tracker on floats. What it is worth (CRBD training images, mean
-CRDA, from the vanishing-point comb): the straight comb 0.72; tracked and smoothed 0.80;
-with step 2 0.83.
+Everything works on (30, <= 193) float32 arrays with precomputed kernels; the only Python
+loop is the 30-step tracker on floats. CRBD's 56 training images: mean CRDA 0.843.
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ def _kernel(sigma: float, freqs: tuple[float, ...]) -> _Kernel:
 
 
 def _rectify(prof: F32, centre: F64, spacing: F64, u: F32) -> F32:
-    """(60, len(u)) float32: bands sampled at x = 160 + centre + u * spacing (0 outside)."""
+    """(30, len(u)) float32: bands sampled at x = 160 + centre + u * spacing (0 outside)."""
     c = (centre + WIDTH / 2.0).astype(np.float32)
     x = c[:, None] + u[None, :] * spacing.astype(np.float32)[:, None]
     out: F32 = np.asarray(
@@ -125,8 +125,8 @@ def _row_kernels(sigma: float) -> _Kernel:
 
 
 def _demodulate_rows(prof: F32, centre: F64, spacing: F64) -> tuple[F64, F64, F64]:
-    """Per band and for the rows at ``centre`` + (-1, 0, +1) spacings: offsets (60, 3) in
-    spacings, weights (60, 3), and the centre row's coherence (60,)."""
+    """Per band and for the rows at ``centre`` + (-1, 0, +1) spacings: offsets (30, 3) in
+    spacings, weights (30, 3), and the centre row's coherence (30,)."""
     k = _row_kernels(1.0)
     q = _rectify(prof, centre, spacing, k.u)
     out = (q @ k.both).astype(np.float64)
@@ -172,14 +172,14 @@ def _track(offset: F64, spacing: F64, weight: F64) -> F64:
 
 
 def _refine_spacing(prof: F32, centre: F64, spacing: F64) -> tuple[F64, float]:
-    """(60,) spacing from each band's local period around the centre row, fitted by a
+    """(30,) spacing from each band's local period around the centre row, fitted by a
     robust weighted convex quadratic or line in v (bands with more periods count more),
     and the periodicity: how much the comb's peak stands above the spectrum at 0.7 and 1.4
     times its frequency (about 1 for texture or blobs, 2-3 for clean rows)."""
     k = _kernel(1.5, REFINE_FREQS)
     q = _rectify(prof, centre, spacing, k.u)
     nf = k.nf
-    # Two products (cosine, sine) of 60 x 145 x 29 each stay under OpenBLAS's threading
+    # Two products (cosine, sine) of 30 x 145 x 29 each stay under OpenBLAS's threading
     # threshold (m n k <= 262,144): one thread, as the benchmark promises.
     mag = np.hypot(q @ k.cos, q @ k.sin).astype(np.float64)
     top = np.argmax(mag, axis=1)
@@ -213,15 +213,15 @@ def _layout(span_px: float, horizon_px: float) -> loess.LoessLayout:
 
 
 def to_rows(values: F64) -> F64:
-    """(240,) from (60,) band values: linear between band centres, extended linearly over
-    the 1.5 rows beyond the first and last centres (one product with a cached matrix)."""
+    """(240,) from (30,) band values: linear between band centres, extended linearly over
+    the 3.5 rows beyond the first and last centres (one product with a cached matrix)."""
     out: F64 = interpolation() @ values  # (240, 30): 7,200 elements, one BLAS thread
     return out
 
 
 @cache
 def interpolation() -> F64:
-    """(240, 60): row values from band values, as ``to_rows`` describes."""
+    """(240, 30): row values from band values, as ``to_rows`` describes."""
     eye = np.eye(N_BANDS)
     rows = np.arange(HEIGHT, dtype=np.float64)
     m = np.stack([np.interp(rows, BAND_CENTRES, eye[j]) for j in range(N_BANDS)], axis=1)
@@ -238,8 +238,8 @@ def interpolation() -> F64:
 
 @dataclass(frozen=True, slots=True)
 class Centreline:
-    """``centre`` (60,) float64: x of the tracked row at the band centres, relative to
-    x = 160; ``spacing`` (60,) float64 >= 2; ``coherence`` (60,) float64 in [0, 1]: how
+    """``centre`` (30,) float64: x of the tracked row at the band centres, relative to
+    x = 160; ``spacing`` (30,) float64 >= 2; ``coherence`` (30,) float64 in [0, 1]: how
     cleanly each band shows the comb; ``periodicity`` >= 0 (``_refine_spacing``)."""
 
     centre: F64
@@ -249,8 +249,8 @@ class Centreline:
 
 
 def follow(prof: F32, spacing: F64) -> Centreline:
-    """Track and refine the centre row of ``prof`` (60, 320) float32 (mean-removed
-    vegetation bands) from the spacing ``spacing`` (60,) of a comb."""
+    """Track and refine the centre row of ``prof`` (30, 320) float32 (mean-removed
+    vegetation bands) from the spacing ``spacing`` (30,) of a comb."""
     lay = _layout(SPAN_PX, HORIZON_PX)
     offset, weight = _demodulate(prof, np.zeros(N_BANDS), spacing, WIDE_SIGMA)
     centre = loess.smooth(lay, _track(offset * spacing, spacing, weight), weight, 0)

@@ -64,11 +64,10 @@ class CropRow:
     """One crop row: ``points`` (N, 2) float64 (x, y) frame pixels, top to bottom, inside the
     frame; ``confidence`` in [0, 1]; ``offset``: its place counted from the tracked centre
     row (0), negative to the left; ``support`` (N,) float64 in [0, 1] or None (not known):
-    how cleanly this row shows at each point's image row (the default method's band
-    coherence around the centre row times the row's own presence, ``agents.vision.rowfit``).
-    Where the rows have not begun or have ended, and beside the last real row, the periodic
-    model still draws rows through bare soil; those points have a low support (below
-    ``SUPPORTED``)."""
+    how cleanly this row shows at each point's image row (the default method's contrast of
+    the row's window over the gaps beside it, ``agents.vision.rowmodel``). Where the rows
+    have not begun or have ended, and beside the last real row, the comb still draws rows
+    through bare soil; those points have a low support (below ``SUPPORTED``)."""
 
     points: F64
     confidence: float

@@ -20,9 +20,10 @@ median image. Each row is measured where its plants are:
    ``x = a + b t`` of its own centroids. A row whose observations cannot fix a line keeps
    the comb's.
 
-Measured on the development data (``uav croprow score``, mean score): CRDLD 0.69 with each
-row on its own line (the search's comb alone: 0.67). A quadratic per row loses (CRDLD
-0.65): the rows of a forward camera are straight, and a curve follows leaves.
+Measured on the development data (``uav croprow score``, mean score): CRDLD 0.684 with each
+row on its own line (the search's comb alone 0.615, refitted in step 2 0.667). A quadratic
+per row loses (CRDLD 0.65): the rows of a forward camera are straight, and a curve follows
+leaves.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ field robot's forward camera) and cut every image row at equal steps ``d(v)`` th
 linearly towards the horizon. The detector works on the 320x240 work image (bigger frames
 are area-averaged down first; the geometry scales back):
 
-1. Vegetation (``vegetation``): 60 bands of 4 image rows, each 4x1 cell's chromatic excess
+1. Vegetation (``vegetation``): 30 bands of 8 image rows, each 8x1 cell's chromatic excess
    green ``(2G - R - B) / (R + G + B)`` clipped at 0: soil, stones, straw and shadow count
    0, a plant counts by the share of the cell it covers, whatever its brightness.
 2. The comb (``agents.vision.vanishing``): the straight rows through one vanishing point,
@@ -25,11 +25,13 @@ are area-averaged down first; the geometry scales back):
 
 Confidence is how much of the image the rows really show in: the mean share of the image
 height over which the three best-shown rows have their own support (``SUPPORTED``),
-mapped so that 0.2 of the height is 0 and 0.8 is 1. Frames without rows (black, bare soil,
-tarmac, sky, a wall, a lawn, noise, NoIR photos, defocused fields) fall below 0.1.
+mapped so that 0.3 of the height is 0 and 0.7 is 1, times how well a comb explains the
+vegetation at all (``_confidence``). Frames without rows (black, bare soil, tarmac, sky,
+a wall, a lawn, noise, NoIR photos, defocused fields) fall below 0.1.
 
 Measured on the development data (``uav croprow score``): CRDLD's 100 development images
-0.70 mean score (the comb before: 0.54); CRBD's 56 training images 0.84 mean CRDA.
+0.684 mean score (the periodic model before this one: 0.536); CRBD's 56 training images
+0.843 mean CRDA.
 """
 
 from __future__ import annotations
@@ -143,7 +145,7 @@ def _common_divisor(w: int, h: int) -> int:
 
 
 def vegetation(frame: U8) -> F32:
-    """(60, 320) float32 in [0, 2]: the vegetation index of each 4x1 cell (4 image rows, one
+    """(30, 320) float32 in [0, 2]: the vegetation index of each 8x1 cell (8 image rows, one
     column) of the 320x240 view of a (H, W, 3|4) uint8 frame.
 
     The index is chromatic excess green ``(2G - R - B) / (R + G + B)`` clipped at 0: soil,
@@ -161,7 +163,7 @@ def vegetation(frame: U8) -> F32:
 
 
 def band_profiles(frame: U8) -> F32:
-    """(60, 320) float32: ``vegetation`` with each band's mean removed."""
+    """(30, 320) float32: ``vegetation`` with each band's mean removed."""
     return _mean_removed(vegetation(frame))
 
 

@@ -34,8 +34,8 @@ The search finds the comb that best explains the vegetation of 30 bands of 8 wor
 3. A local refinement of (q, D, sigma) around the best; ``u0`` is the phase of the sum.
 
 Measured on the development data (``uav croprow score``; the comb alone, before each row
-is fitted to its plants): CRDLD 0.70, CRBD 0.73 (CRBD's rows bend, which the later stages
-follow). The sub-harmonic penalty belongs in step 1 only: in step 2 it costs CRDLD 0.02.
+is fitted to its plants): CRDLD 0.615 mean score. The sub-harmonic penalty belongs in
+step 1 only: in step 2 it costs CRDLD 0.02.
 """
 
 from __future__ import annotations
