@@ -17,9 +17,9 @@ images (a forward camera's view) for the crop-row detectors, the NoIR samples fo
 fields, and the output says so. Each figure is the median over repetitions of the mean
 time per frame over a batch that cycles through the images, by the wall clock (``fps``) and
 by the thread's CPU time (``cpu_fps``: what one free core would give; on a loaded machine
-the wall clock also counts the time other processes held the core). ``--quick`` runs a few short
-repetitions so CI finishes in seconds. The numbers are for reading, not for asserting:
-tests check only that the output parses.
+the wall clock also counts the time other processes held the core). ``--quick`` runs a few
+short repetitions over two images so CI finishes in seconds. The numbers are for reading,
+not for asserting: tests check only that the output parses.
 
 Importing this module is cheap: numpy, OpenCV and the algorithms load when it runs.
 """
@@ -77,6 +77,7 @@ class BenchRow:
 class _Plan:
     seconds: float  # time spent per (algorithm, size)
     repeats: int
+    frames: int | None = None  # the images a batch cycles through (None: all of them)
 
 
 def _load_images(data_dir: Path) -> tuple[list[Any], list[Any], str]:
@@ -172,7 +173,9 @@ def run_benchmark(
     """Measure every algorithm at every resolution on one thread; (rows, input kind)."""
     import cv2  # noqa: PLC0415
 
-    plan = _Plan(seconds=0.06, repeats=3) if quick else _Plan(seconds=1.5, repeats=7)
+    # --quick: two images a batch (a batch covers its images at least once: the thesis method
+    # at 1080p takes ~40 ms a frame)
+    plan = _Plan(seconds=0.06, repeats=3, frames=2) if quick else _Plan(seconds=1.5, repeats=7)
     rows_images, nir_images, kind = _load_images(data_dir or DEFAULT_DATA)
     funcs = _algorithms()
     unknown = [a for a in algorithms if a not in funcs]
@@ -186,7 +189,7 @@ def run_benchmark(
             crop_frames = _scaled(rows_images, size)
             nir_frames = _scaled(nir_images, size)
             for name in algorithms:
-                frames = nir_frames if name.startswith("gndvi") else crop_frames
+                frames = (nir_frames if name.startswith("gndvi") else crop_frames)[: plan.frames]
                 wall, cpu = _fps(funcs[name], frames, plan)
                 out.append(BenchRow(name, size[0], size[1], wall, cpu))
         return out, kind
