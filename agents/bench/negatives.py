@@ -2,7 +2,8 @@
 from the shared data when it is there.
 
 - made (``synthetic``): black, white and grey frames, bare soil with stones, tarmac, sky,
-  a brick wall, colour noise, a lawn (green everywhere, no rows);
+  a brick wall, colour noise, a lawn (green everywhere, no rows), a tree line against the
+  sky (green stripes with sky between them: rows but for the sky);
 - from ``../shared/data`` (``from_data``): the NoIR photos (the ISS's view of the Earth, an
   almost black frame, two plants under a blue filter), the field edges above the crop
   rows (CRDLD: above the labelled rows' vanishing point; CRBD's rows reach its images'
@@ -76,7 +77,32 @@ def synthetic(seed: int = 0, width: int = 320, height: int = 240) -> dict[str, U
         "brick wall": frame(wall + rng.normal(0, 6, wall.shape)),
         "colour noise": rng.integers(0, 256, (height, width, 3)).astype(np.uint8),
         "lawn": frame(lawn),
+        "tree line": frame(_tree_line(rng, sky, rng.normal(0.0, 1.0, shape))),
     }
+
+
+def _tree_line(
+    rng: np.random.Generator, sky: npt.NDArray[np.float64], noise: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """A field's edge: three tree crowns a frame, dark green, against the sky (their gaps
+    are sky down to the frame's bottom edge, as in CRDLD's edges above the rows)."""
+    import cv2  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    height, width = noise.shape
+    img = np.broadcast_to(sky, (height, width, 3)).copy()
+    x, y = np.arange(width)[None, :], np.arange(height)[:, None]
+    period = width / 3.0
+    crown = np.zeros((height, width), np.bool_)
+    for c in (np.arange(-1, 5) * period + rng.uniform(0.0, period)).tolist():
+        top, r = height * rng.uniform(0.1, 0.35), 0.38 * period
+        crown |= (x - c) ** 2 / r**2 + (y - top - r) ** 2 / (1.6 * r) ** 2 < 1.0
+        crown |= (np.abs(x - c) < r) & (y > top + r)
+    leaves = cv2.GaussianBlur(noise, (0, 0), 1.5)
+    green = np.stack([40.0 + 12.0 * leaves, 85.0 + 30.0 * leaves, 45.0 + 14.0 * leaves], axis=2)
+    img[crown] = green[crown]
+    out: npt.NDArray[np.float64] = img + rng.normal(0.0, 2.0, img.shape)
+    return out
 
 
 def from_data(data_dir: Path) -> dict[str, U8]:

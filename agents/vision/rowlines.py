@@ -14,10 +14,10 @@ median image. Each row is measured where its plants are:
    only soil or a cut-off row: bands where the window leaves the image do not count.
 2. The comb again, by least squares: ``x = c0 + k d0 + t (c1 + k d1)`` is linear in its four
    numbers and is exactly a comb of straight rows meeting at one point (where
-   ``d0 + t d1 = 0``); weights are the masses times the spacing (near bands are surer), with
-   a Tukey reweighting so a weed patch or a gap moves little.
+   ``d0 + t d1 = 0``); weights are the masses times the spacing (near bands are surer).
 3. Each row alone, observed again around the refitted comb: a robust weighted line
-   ``x = a + b t`` of its own centroids. A row whose observations cannot fix a line keeps
+   ``x = a + b t`` of its own centroids (Tukey-reweighted, so a weed patch or a gap moves
+   it little). A row whose observations cannot fix a line keeps
    the comb's.
 
 Measured on the development data (``uav croprow score``, mean score): CRDLD 0.684 with each
@@ -140,15 +140,13 @@ def _solve_comb(obs: F64, w: F64, kp: F64) -> F64 | None:
 
 
 def _fit_comb(obs: F64, w: F64, ks: F64) -> tuple[F64, F64] | None:
-    """The robust least-squares comb: (centre (30,), spacing (30,)) relative to ``XC``, or
-    None when the weights cannot fix it."""
-    kp = np.stack([np.ones_like(ks), ks, ks * ks])
-    coef = _solve_comb(obs, w, kp)
+    """The least-squares comb: (centre (30,), spacing (30,)) relative to ``XC``, or None
+    when the weights cannot fix it. One pass: the rows' own robust lines come after it (a
+    Tukey reweighting here changed the CRDLD development score by 0.0006 and cost a sixth
+    of this module's time)."""
+    coef = _solve_comb(obs, w, np.stack([np.ones_like(ks), ks, ks * ks]))
     if coef is None:
         return None
-    fit = (coef[0] + coef[2] * T)[None, :] + ks[:, None] * (coef[1] + coef[3] * T)[None, :]
-    again = _solve_comb(obs, _tukey(np.abs(obs - fit), w), kp)
-    coef = coef if again is None else again
     return coef[0] + coef[2] * T, coef[1] + coef[3] * T
 
 

@@ -26,8 +26,9 @@ are area-averaged down first; the geometry scales back):
 Confidence is how much of the image the rows really show in: the mean share of the image
 height over which the three best-shown rows have their own support (``SUPPORTED``),
 mapped so that 0.3 of the height is 0 and 0.7 is 1, times how well a comb explains the
-vegetation at all (``_confidence``). Frames without rows (black, bare soil, tarmac, sky,
-a wall, a lawn, noise, NoIR photos, defocused fields) fall below 0.1.
+vegetation at all (``_confidence``). Rows lie on the ground: bands that show the sky
+(``sky_bands``) hold none. Frames without rows (black, bare soil, tarmac, sky, a wall, a
+lawn, noise, a tree line against the sky, NoIR photos, defocused fields) fall below 0.1.
 
 Measured on the development data (``uav croprow score``): CRDLD's 100 development images
 0.684 mean score (the periodic model before this one: 0.536); CRBD's 56 training images
@@ -67,6 +68,8 @@ CONTRAST_FULL = 0.3  # a row's contrast over its gaps at which its support is 1
 VEG_FLOOR = 0.02  # window vegetation that counts as noise in the contrast's denominator
 CONTRAST_BANDS = 5  # the contrast is averaged along the row over this many bands (40 px)
 COMB_FLOOR, COMB_FULL = 0.08, 0.2  # the comb's coherent score that counts as none, as all
+SKY_BRIGHT, SKY_BLUE = 140, 12  # a sky cell: mean channel above this, blue above red by this
+SKY_SHARE = 0.2  # share of a band's cells that are sky at which the band is above the horizon
 
 
 @dataclass(frozen=True)
@@ -153,12 +156,36 @@ def vegetation(frame: U8) -> F32:
     covers whatever its brightness (sun, shade, flare, a darker camera). Plain excess green
     weighs a sunlit leaf several times a shaded one and lets bright soil pull a row's centre
     (CRDLD development images: mean 0.494 -> 0.505 with the detector before this one)."""
+    return _index(_cells(frame))
+
+
+def _cells(frame: U8) -> npt.NDArray[np.uint16]:
+    """(30, 960) uint16: each 8x1 cell's sums of B, G, R over its 8 rows (320x240 view)."""
     img = np.ascontiguousarray(_work_image(frame[:, :, :3]))
-    sums = np.add.reduce(img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3), axis=1, dtype=np.uint16)
+    out: npt.NDArray[np.uint16] = np.add.reduce(
+        img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3), axis=1, dtype=np.uint16
+    )
+    return out
+
+
+def _index(sums: npt.NDArray[np.uint16]) -> F32:
     # one small product gives each cell's excess green and its brightness (B, G, R or R, G, B:
     # the outer channels weigh alike)
     both = sums.reshape(N_BANDS * WORK_WIDTH, 3).astype(np.float32) @ _EXG_SUM
     out: F32 = (np.maximum(both[:, 0], 0.0) / (both[:, 1] + _DARK)).reshape(N_BANDS, WORK_WIDTH)
+    return out
+
+
+def sky_bands(sums: npt.NDArray[np.uint16]) -> npt.NDArray[np.bool_]:
+    """(30,) the bands that show the sky: at least ``SKY_SHARE`` of their cells bright and
+    bluer than red by ``SKY_BLUE`` (BGR cell sums, ``_cells``). Crop rows lie on the ground,
+    below the horizon: a row of trees against the sky at a field's edge has its gaps there,
+    and a field seen towards the horizon has its sky above the rows, where none are."""
+    cells = sums.reshape(N_BANDS, WORK_WIDTH, 3)
+    b, r = cells[:, :, 0].astype(np.int32), cells[:, :, 2]
+    bright = np.add.reduce(cells, axis=2, dtype=np.int32) > 3 * BAND_ROWS * SKY_BRIGHT
+    sky = bright & (b - r > BAND_ROWS * SKY_BLUE)
+    out: npt.NDArray[np.bool_] = np.add.reduce(sky, axis=1) >= SKY_SHARE * WORK_WIDTH
     return out
 
 
@@ -176,11 +203,16 @@ def fit_rows(frame: U8, q_range: tuple[float, float] | None = None) -> RowModel:
     """Fit the rows to a (H, W, 3|4) uint8 colour frame of any size. ``q_range``: the
     vanishing point's convergence to search (``agents.vision.vanishing``), from the camera
     when its tilt and field of view are known; None: any a ground camera can see."""
-    veg = vegetation(frame)
+    cells = _cells(frame)
+    veg = _index(cells)
     prof = _mean_removed(veg)
     comb = vanishing.search(prof, q_range)
     lines = rowlines.fit(veg, comb)
     support, along = _support(veg, lines)
+    sky = sky_bands(cells)
+    if sky.any():  # no row shows above the horizon
+        support[:, sky] = 0.0
+        along[:, sky] = 0.0
     return RowModel(
         confidence=_confidence(along, lines.x, comb.score),
         comb=comb,

@@ -14,7 +14,9 @@ from vehicles.sim.render import Renderer, View
 CAMERA = (64.0, 15.0, 2.0)  # the thesis camera: field of view, tilt, height
 
 
-@pytest.mark.parametrize("name", ["bare soil", "tarmac", "brick wall", "lawn", "black"])
+@pytest.mark.parametrize(
+    "name", ["bare soil", "tarmac", "brick wall", "lawn", "black", "tree line"]
+)
 def test_a_frame_without_rows_steers_nothing(name: str) -> None:
     det, _, guidance = see(negatives.synthetic(0)[name], CAMERA)
     assert det.confidence < follower.STEER_MIN_CONFIDENCE
