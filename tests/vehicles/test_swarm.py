@@ -20,7 +20,7 @@ from support import UAV, Proc, endpoint, free_port
 from fabric.client import Client
 from fabric.messages import Status, Telemetry
 from fabric.session import Profile, open_session
-from vehicles.agent import swarm
+from vehicles.agent import member
 from vehicles.agent.config import VehicleConfig
 from vehicles.agent.swarm import Swarm
 
@@ -186,8 +186,8 @@ def test_a_vehicle_whose_core_raises_is_restarted_and_the_others_fly_on(
 
 def test_log_lines_name_their_vehicle() -> None:
     record = logging.LogRecord("x", logging.WARNING, __file__, 1, "autopilot link lost", (), None)
-    tag = swarm.VehicleTag()
-    with swarm.working_for("7"):
+    tag = member.VehicleTag()
+    with member.working_for("7"):
         tag.filter(record)
         tag.filter(record)  # a second handler: still one prefix
     assert record.getMessage() == "vehicle 7: autopilot link lost"

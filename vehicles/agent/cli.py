@@ -134,7 +134,7 @@ def _lists_vehicles(path: str | None) -> bool:
 def _run_many(args: argparse.Namespace) -> int:
     """Every vehicle of ``--ids`` or the config file in this process (one session)."""
     from vehicles.agent import config as vconfig  # noqa: PLC0415
-    from vehicles.agent import roster, swarm  # noqa: PLC0415
+    from vehicles.agent import member, roster, swarm  # noqa: PLC0415
     from vehicles.agent.link import LinkError  # noqa: PLC0415
 
     key_file = str(Path(args.mavlink_key).resolve()) if args.mavlink_key else None
@@ -161,7 +161,7 @@ def _run_many(args: argparse.Namespace) -> int:
             raise ConfigError(str(exc)) from None
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: many.stop.set())
-        swarm.tag_logs()
+        member.tag_logs()
         ids = [cfg.id for cfg in configs]
         print(f"vehicles {_span(ids)} ({len(ids)}) ready in fleet {profile.fleet}: autopilots "
               f"{configs[0].autopilot}{' ... ' + configs[-1].autopilot if len(ids) > 1 else ''}",

@@ -1,6 +1,6 @@
 """Many vehicles in one agent process: one zenoh session, one loop, a core per vehicle.
 
-Theory of operation. Each vehicle is a :class:`Member`, a
+Theory of operation. Each vehicle is a :class:`~vehicles.agent.member.Member`, a
 :class:`~vehicles.agent.shell.VehicleAgent` with everything a lone agent has: its core,
 queues, acks, liveliness token, failsafes, flight log, MAVLink link and codec, its lock
 and outbox. What the members share is what can be shared safely: the zenoh session, one
@@ -11,9 +11,9 @@ and on a heap of the members' deadlines (their cores' timers, link retries; a ti
 up to ``TIMER_SLACK_S`` for others due just after it); it then serves each member that has
 something ready, or is due, exactly as a lone agent's loop serves its own after its
 ``select`` (:meth:`VehicleAgent.serve`). Commands still run on zenoh's thread under the
-member's own lock and wake the loop through the member's socket. Each member's check for
-another agent with its id (:mod:`fabric.presence`) runs on a thread of its own, every
-``CHECK_S`` per member as for a lone agent, spread over that time.
+member's own lock and wake the loop through the member's socket. The members' checks for
+another agent with their id (:mod:`fabric.presence`) run on one more thread, each every
+``CHECK_S`` as a lone agent's, spread over that time.
 
 Failures stay with their vehicle. A link that drops reconnects with the lone agent's
 backoff while the others fly on. An exception raised for one vehicle (its core, its
@@ -23,13 +23,12 @@ traceback, and that vehicle's agent is taken down as a lone agent that crashed w
 was) and started afresh ``RESTART_S`` later, as systemd restarts a lone agent
 (``Restart=always``); the delay doubles while it keeps failing. Log lines written while
 the loop or a callback works for one vehicle start with ``vehicle <id>:``
-(:class:`VehicleTag`).
+(:class:`~vehicles.agent.member.VehicleTag`).
 """
 
 from __future__ import annotations
 
 import contextlib
-import contextvars
 import gc
 import heapq
 import itertools
@@ -41,7 +40,6 @@ import socket
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from functools import partial
 from typing import Any
@@ -50,51 +48,22 @@ import zenoh
 
 from fabric import discovery, presence
 from fabric.discovery import Directory
-from fabric.messages import VehicleState
 from fabric.session import fleet_of
 from vehicles.agent.config import VehicleConfig
 from vehicles.agent.link import LinkError, Transport, open_transport
-from vehicles.agent.shell import VehicleAgent
+from vehicles.agent.member import Member, working_for
 
 log = logging.getLogger(__name__)
-VEHICLE: contextvars.ContextVar[str] = contextvars.ContextVar("vehicle", default="")
 READ, WRITE = selectors.EVENT_READ, selectors.EVENT_WRITE
 MAX_WAIT_S = 0.5  # a member is looked at this often at least (a lone agent's longest wait)
 # a timer waits this much for others due just after it, to be served on one wake-up (as the
-# simulator batches its vehicles' ticks): this VM runs code after an idle pause several
-# times slower, so fewer, fuller turns cost less
+# simulator batches its vehicles' ticks): on a busy VM code that follows an idle pause runs
+# several times slower, so fewer, fuller turns cost less
 TIMER_SLACK_S = 0.002
 RESTART_S = (2.0, 4.0, 8.0, 16.0, 30.0)  # after a vehicle's failure, doubling while it fails
 HEALTHY_S = 60.0  # a vehicle that ran this long since its restart starts the delays over
 CONNECTORS = 8  # threads opening links at once
 FDS_PER_VEHICLE = 8  # wake-up pairs, link, ground-station ports, with room to spare
-
-
-class VehicleTag(logging.Filter):
-    """Starts a log message with ``vehicle <id>:`` when it was logged for one vehicle."""
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        vid = VEHICLE.get()
-        if vid and isinstance(record.msg, str) and not hasattr(record, "vehicle"):
-            record.vehicle = vid
-            record.msg = f"vehicle {vid}: {record.msg}"
-        return True
-
-
-def tag_logs() -> None:
-    """Tag the messages of the root logger's handlers (see :class:`VehicleTag`)."""
-    for handler in logging.getLogger().handlers:
-        if not any(isinstance(f, VehicleTag) for f in handler.filters):
-            handler.addFilter(VehicleTag())
-
-
-@contextlib.contextmanager
-def working_for(vid: str) -> Iterator[None]:
-    token = VEHICLE.set(vid)
-    try:
-        yield
-    finally:
-        VEHICLE.reset(token)
 
 
 def allow_files(vehicles: int) -> None:
@@ -123,58 +92,6 @@ def check_vacant(session: zenoh.Session, ids: list[str], fleet: str) -> None:
         f"vehicle {', '.join(taken)} already online in fleet {fleet}: run by {who}; stop "
         "it first, or leave it out of --ids (or use another --fleet)"
     )
-
-
-class Member(VehicleAgent):
-    """One vehicle of a :class:`Swarm`: what zenoh's threads call is fenced off, so an
-    exception ends this vehicle's agent only."""
-
-    def __init__(
-        self, session: zenoh.Session, config: VehicleConfig, trace: bool, directory: Directory
-    ) -> None:
-        self.failed = ""  # why this vehicle's agent failed ("" while it runs)
-        self.registered: dict[Any, int] = {}  # what the swarm's selector watches for it
-        self.watching: tuple[Any, ...] = ()  # the link and ports that was registered for
-        self.due = math.inf  # its entry in the swarm's timers (inf: none)
-        self.connecting = False  # a connector thread is opening its link
-        self.started_at = time.monotonic()
-        super().__init__(session, config, trace=trace, directory=directory, vacant=True)
-        self._next_check = math.inf  # the swarm's presence thread asks (see Swarm._presence)
-
-    def guarded(self, call: Callable[..., None], *args: Any) -> None:
-        """``call(*args)`` for this vehicle: an exception fails it, and only it."""
-        if self.failed:
-            return
-        token = VEHICLE.set(self.config.id)  # not working_for: this runs ~50 times a second
-        try:
-            call(*args)
-        except Exception as exc:  # the isolation boundary: one vehicle, not all
-            log.exception("failed")
-            self.fail(f"{type(exc).__name__}: {exc}")
-        finally:
-            VEHICLE.reset(token)
-
-    def fail(self, reason: str) -> None:
-        if not self.failed:
-            self.failed = reason
-            self._wake()
-
-    def _on_command(
-        self, name: str, payload: bytes, received: float, key_expr: str, signature: bytes | None
-    ) -> None:
-        self.guarded(super()._on_command, name, payload, received, key_expr, signature)
-
-    def _on_conflict(self, text: str) -> None:
-        self.guarded(super()._on_conflict, text)
-
-    def _state(self) -> VehicleState:
-        with working_for(self.config.id):
-            try:
-                return super()._state()
-            except Exception as exc:
-                log.exception("failed answering a state query")
-                self.fail(f"{type(exc).__name__}: {exc}")
-                raise
 
 
 class Swarm:
