@@ -145,6 +145,7 @@ def _run_many(args: argparse.Namespace) -> int:
     from vehicles.agent import config as vconfig  # noqa: PLC0415
     from vehicles.agent import member, roster, swarm  # noqa: PLC0415
     from vehicles.agent.link import LinkError  # noqa: PLC0415
+    from vehicles.agent.registry import PluginError, load_plugins  # noqa: PLC0415
 
     key_file = str(Path(args.mavlink_key).resolve()) if args.mavlink_key else None
     overrides = {"autopilot": args.autopilot, "system_id": args.system_id,
@@ -163,6 +164,10 @@ def _run_many(args: argparse.Namespace) -> int:
                                   fleet=_fleet(args, configs[0].fleet))  # fmt: skip
     session.make_config(profile)  # fail closed before anything else, as for one vehicle
     configs = [_with_authority(cfg, args) for cfg in configs]
+    try:
+        load_plugins(configs[0].plugins)  # the process's (a table may not set them)
+    except PluginError as exc:
+        raise ConfigError(str(exc)) from None
     with session.open_session(profile) as zs:
         try:
             many = swarm.Swarm(zs, configs, trace=args.trace_executed)
@@ -171,16 +176,26 @@ def _run_many(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: many.stop.set())
         member.tag_logs()
-        ids = [cfg.id for cfg in configs]
-        print(f"vehicles {_span(ids)} ({len(ids)}) ready in fleet {profile.fleet}: autopilots "
-              f"{configs[0].autopilot}{' ... ' + configs[-1].autopilot if len(ids) > 1 else ''}",
-              flush=True)  # fmt: skip
+        _announce(many, [cfg.id for cfg in configs], profile.fleet)
         many.run()
     return 0
 
 
-def _span(ids: list[str]) -> str:
-    return ids[0] if len(ids) == 1 else f"{ids[0]}..{ids[-1]}" if len(ids) > 3 else ",".join(ids)
+def _announce(many: Any, ids: list[str], fleet: str) -> None:
+    """The lines a lone agent prints, for many: online now, each ready when heard."""
+    span = ids[0] if len(ids) == 1 else f"{ids[0]}..{ids[-1]}" if len(ids) > 3 else ",".join(ids)
+    span = f"vehicles {span} ({len(ids)})"
+    first, last = many.configs[ids[0]].autopilot, many.configs[ids[-1]].autopilot
+    autopilots = first if len(ids) == 1 else f"{first} ... {last}"
+    print(f"{span} online in fleet {fleet}: waiting for their autopilots at {autopilots}",
+          flush=True)  # fmt: skip
+
+    def ready(vid: str, every: bool) -> None:
+        print(f"vehicle {vid} ready in fleet {fleet}", flush=True)
+        if every:
+            print(f"{span} ready: every autopilot heard", flush=True)
+
+    many.on_ready = ready
 
 
 def _with_authority(cfg: Any, args: argparse.Namespace) -> Any:

@@ -40,6 +40,7 @@ import socket
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from functools import partial
 from typing import Any
@@ -120,6 +121,10 @@ class Swarm:
         self._order = itertools.count()
         self._backlog: set[Member] = set()
         self._restarts: list[tuple[float, str]] = []
+        # called on the loop thread when a vehicle's autopilot is first heard: (its id,
+        # whether every vehicle's now has been)
+        self.on_ready: Callable[[str, bool], None] | None = None
+        self._heard: set[str] = set()
         self._asking = threading.Thread(target=self._presence, name="uav-presence", daemon=True)
         self.directory = Directory(session, self._on_liveliness)
         try:
@@ -132,9 +137,16 @@ class Swarm:
     def _add(self, cfg: VehicleConfig) -> None:
         with working_for(cfg.id):
             member = Member(self.session, cfg, self.trace, self.directory)
+        if cfg.id not in self._heard:
+            member.on_ready = partial(self._ready, cfg.id)
         self.members[cfg.id] = member
         self._watch(member)
         self._schedule(member, member.started_at - 1.0)  # at once: its link, its timers
+
+    def _ready(self, vid: str) -> None:
+        self._heard.add(vid)
+        if self.on_ready is not None:
+            self.on_ready(vid, len(self._heard) == len(self.configs))
 
     # --- zenoh's and the connectors' threads ---------------------------------------------
 
