@@ -5,8 +5,9 @@ the rig's own session are its clients. Peer mode: no router; each vehicle agent 
 peer listening on its own port, and the probes and the rig connect to all of them
 (multicast scouting off, as in tests). Vehicle agents run with ``--trace-executed``:
 they publish the executed trace and echo bench pings (``vehicles.agent.shell``). With
-``one_process``, a single ``uav vehicle`` process serves every vehicle
-(``vehicles.agent.swarm``), from a config file listing each vehicle's autopilot port.
+``processes`` set, that many ``uav vehicle`` processes share the vehicles, each serving its
+consecutive share of them (``vehicles.agent.swarm``) from a config file listing each
+vehicle's autopilot port.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ class RigSpec:
     trace: bool = True  # vehicle agents with --trace-executed (off: nothing but the agent)
     signed: int = 0  # trust this many signing probes (agent1-signed...), beside unsigned ones
     vehicle_args: tuple[str, ...] = ()  # more flags for every `uav vehicle`
-    one_process: bool = False  # one `uav vehicle` process for all the vehicles
+    processes: int = 0  # `uav vehicle` processes sharing the vehicles (0: one per vehicle)
 
 
 class Traces:
@@ -118,10 +119,14 @@ class Rig:
         sim.wait_for("^ready", 60)
         ports = [re.findall(r"tcp:(\S+)", ln) for ln in sim.lines if ln.startswith("vehicle ")]
         session_args = self._session_args()
-        if self.spec.one_process:
-            self.vehicles.append(self._start_vehicles([p[0] for p in ports], session_args))
+        if self.spec.processes:
+            pairs = list(zip(self.vehicle_ids, (p[0] for p in ports), strict=True))
+            size = -(-len(pairs) // self.spec.processes)  # ceiling: consecutive shares
+            for k, at in enumerate(range(0, len(pairs), size)):
+                share = dict(pairs[at : at + size])
+                self.vehicles.append(self._start_vehicles(share, session_args, k))
         for vid, autopilots in zip(self.vehicle_ids, ports, strict=True):
-            if not self.spec.one_process:
+            if not self.spec.processes:
                 self.vehicles.append(self._start_vehicle(vid, autopilots[0], session_args))
         for vehicle in self.vehicles:
             vehicle.wait_for("ready", 120)
@@ -146,15 +151,17 @@ class Rig:
             argv += ["--config", self._authority_config()]
         return self._spawn(self._vehicle_argv(argv, session_args), f"vehicle {vid}")
 
-    def _start_vehicles(self, autopilots: list[str], session_args: list[str]) -> Child:
-        """One process for every vehicle: a config file with a [[vehicle]] table each."""
+    def _start_vehicles(
+        self, autopilots: dict[str, str], session_args: list[str], index: int
+    ) -> Child:
+        """One process for these vehicles: a config file with a [[vehicle]] table each."""
         lines = self._authority_lines()
-        for vid, autopilot in zip(self.vehicle_ids, autopilots, strict=True):
+        for vid, autopilot in autopilots.items():
             lines += ["[[vehicle]]", f'id = "{vid}"', f'autopilot = "tcp:{autopilot}"']
-        path = Path(self._folder(), "vehicles.toml")
+        path = Path(self._folder(), f"vehicles-{index + 1}.toml")
         path.write_text("\n".join(lines) + "\n")
         argv = [*UAV, "vehicle", "--config", str(path)]
-        return self._spawn(self._vehicle_argv(argv, session_args), "vehicles")
+        return self._spawn(self._vehicle_argv(argv, session_args), f"vehicles {index + 1}")
 
     def _vehicle_argv(self, argv: list[str], session_args: list[str]) -> list[str]:
         argv += ["--no-multicast", *session_args]

@@ -12,8 +12,9 @@ simulated autopilot and back, per command).
 
 *Telemetry*: V simulated vehicles (one ``uav sim`` process), their vehicle agents at the
 default rates (position, attitude, velocity at 10 Hz) — one process serving all V
-(``--agents one``, the default: ``vehicles.agent.swarm``) or one process per vehicle
-(``--agents each``) — and 3 subscriber processes each subscribed to those three topics
+(``--agents one``, the default: ``vehicles.agent.swarm``), one process per vehicle
+(``--agents each``), or K processes sharing them (``--agents K``) — and 3 subscriber
+processes each subscribed to those three topics
 of every vehicle. In ``--repeat`` windows of ``--seconds``: the rate each subscriber got,
 the samples lost (gaps in the per-topic counters the agents attach), the p50/p99 publish
 -> delivery latency, the CPU (% of one core) of the agent processes, their resident memory
@@ -53,6 +54,15 @@ def _vehicle_counts(text: str) -> list[int]:
     return counts
 
 
+AGENT_LAYOUTS = {"one": 1, "each": 0}  # --agents: processes (0: one per vehicle)
+
+
+def _agents(text: str) -> str:
+    if text in AGENT_LAYOUTS or (text.isdigit() and int(text) >= 1):
+        return text
+    raise argparse.ArgumentTypeError(f"expected one, each or a number of processes, not {text!r}")
+
+
 def add_parser(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "throughput", help="commands/s into one vehicle agent; telemetry fan-out to 3 subscribers",
@@ -68,8 +78,8 @@ def add_parser(sub: Any) -> None:
                    help="vehicle counts of the telemetry fan-out (1,10,50)")  # fmt: skip
     p.add_argument("--seconds", type=float, default=10.0, help="telemetry window (10 s)")
     p.add_argument("--warmup-s", type=float, default=3.0, help="telemetry before the window")
-    p.add_argument("--agents", choices=("one", "each"), default="one",
-                   help="telemetry: one agent process for all vehicles, or one each")  # fmt: skip
+    p.add_argument("--agents", type=_agents, default="one", metavar="one|each|K",
+                   help="telemetry: one agent process for all, one per vehicle, or K")  # fmt: skip
     p.add_argument("--mavlink-fabric", choices=("auto", "off", "read", "control"),
                    help="telemetry: the agents' --mavlink-fabric (default: theirs)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
@@ -133,7 +143,8 @@ def telemetry(args: argparse.Namespace) -> list[dict[str, Any]]:
     for count in args.vehicles:
         print(f"telemetry: {count} vehicle(s), agents: {args.agents}", file=sys.stderr, flush=True)
         extra = ("--mavlink-fabric", args.mavlink_fabric) if args.mavlink_fabric else ()
-        spec = RigSpec(mode="router", vehicles=count, one_process=args.agents == "one",
+        processes = AGENT_LAYOUTS[args.agents] if args.agents in AGENT_LAYOUTS else int(args.agents)
+        spec = RigSpec(mode="router", vehicles=count, processes=min(processes, count),
                        vehicle_args=extra)  # fmt: skip
         with Rig(spec) as rig:
             rig.start()
