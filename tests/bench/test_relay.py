@@ -7,6 +7,7 @@ import json
 import socket
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -129,15 +130,16 @@ def test_a_cut_closes_the_connection_and_the_next_one_works(tmp_path: Path, echo
             assert _closed_within(conn, 100_000)
         (tmp_path / "link.json").write_text("{}")
         proc.wait_for("relay ready")
-        for _ in range(50):  # the control file is polled: a cut may still come at first
+        deadline = time.monotonic() + 30.0  # the control file is polled: cuts may go on a while
+        while True:
             try:
                 with socket.create_connection(("127.0.0.1", port), timeout=10) as conn:
                     conn.sendall(b"ping")
                     if conn.recv(16) == b"ping":
                         break
             except ConnectionError:
-                continue
-        else:
-            raise AssertionError("no clean connection after the cuts stopped")
+                pass
+            assert time.monotonic() < deadline, "no clean connection after the cuts stopped"
+            time.sleep(0.05)
     finally:
         proc.stop()

@@ -95,7 +95,7 @@ class Relay:
         self.target = target
         self.control = control
         self.model = LinkModel(seed)
-        self._mtime: float | None = None
+        self._text: str | None = None  # the control file as last read
         self._writers: set[asyncio.StreamWriter] = set()
         self._directions = 0
 
@@ -147,14 +147,15 @@ class Relay:
             await dst.drain()
 
     def poll(self) -> None:
-        """Re-read the control file if it changed; roll the dice for a cut."""
+        """Re-read the control file if it changed (by its text: two writes within the
+        file system's clock tick leave the same mtime); roll the dice for a cut."""
         if self.control is not None:
             with contextlib.suppress(FileNotFoundError):
-                mtime = self.control.stat().st_mtime
-                if mtime != self._mtime:
-                    self._mtime = mtime
+                text = self.control.read_text()
+                if text != self._text:
+                    self._text = text
                     try:
-                        self.model.impairment = Impairment.parse(self.control.read_text())
+                        self.model.impairment = Impairment.parse(text)
                     except ValueError as exc:
                         print(f"relay: {exc}", file=sys.stderr, flush=True)
         if self._writers and self.model.cut(POLL_S):

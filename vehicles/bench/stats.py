@@ -59,13 +59,17 @@ class Row:
     thesis: dict[str, Summary] = field(default_factory=dict)  # executed, acked
     signed: Summary | None = None  # executed, for signed commands
     signed_delivered: Summary | None = None
+    unsigned_mixed: Summary | None = None  # executed, the unsigned ones beside the signed
+    unsigned_mixed_delivered: Summary | None = None
+    signing_paired_us: float = float("nan")  # median of signed - the unsigned just before
 
     @property
     def signing_added_us(self) -> float:
         """What signing adds to executed at p50 (same run), in microseconds."""
         if self.signed is None:
             return float("nan")
-        return (self.signed.p50 - self.executed.p50) * 1000.0
+        unsigned = self.unsigned_mixed or self.executed
+        return (self.signed.p50 - unsigned.p50) * 1000.0
 
     @property
     def ratio(self) -> float:
@@ -84,4 +88,8 @@ class Row:
         if self.signed is not None:
             out["signed_executed_ms"] = as_dict(self.signed)
             out["signing_added_us_p50"] = round(self.signing_added_us, 1)
+            paired = self.signing_paired_us
+            out["signing_paired_us_median"] = None if math.isnan(paired) else round(paired, 1)
+            if self.unsigned_mixed is not None:
+                out["unsigned_mixed_executed_ms"] = as_dict(self.unsigned_mixed)
         return out
