@@ -13,7 +13,7 @@ from vehicles.bench.chaos import run_chaos, summary
 from vehicles.bench.farm import Farm, FarmSpec
 from vehicles.bench.faults import FAULTS
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.xdist_group("netns-farm")]
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("netns-farm")]
 
 
 @pytest.fixture(scope="module")
