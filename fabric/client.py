@@ -241,7 +241,7 @@ class Client:
             publisher.put(payload)
         else:  # signed afresh each time: a re-send is no replay of an old signature
             key = self._signed_keys[which]
-            publisher.put(signing.frame(self.signer.sign(key, payload, time.time()), payload))
+            publisher.put(self.signer.framed(key, payload, time.time()))
 
     def _resend(self, key: Any, sends: int) -> None:
         """Put an unanswered command again (on the redelivery thread); a fleet command
@@ -314,7 +314,7 @@ class Client:
             if self._redelivery is not None:
                 self._redelivery.track((vehicle, command.id), vehicle, ttl_s)
         if self.signer is not None:
-            payload = signing.frame(self.signer.sign(key, payload, time.time()), payload)
+            payload = self.signer.framed(key, payload, time.time())
         self.session.put(key, payload, congestion_control=BLOCK)
         return FleetHandle(handles)
 

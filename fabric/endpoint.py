@@ -66,6 +66,7 @@ class VehicleEndpoint:
         self._state = state
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._ack_publishers: dict[str, zenoh.Publisher] = {}  # by source
+        self._rings: dict[str, signing.Keyring] = {}  # by fleet: the acks' signing states
         self._sequence: dict[str, int] | None = {} if sequence else None
         self._entities: list[Any] = [
             session.declare_subscriber(
@@ -101,9 +102,12 @@ class VehicleEndpoint:
         if key is None:
             pub.put(payload)
             return
+        ring = self._rings.get(fleet)
+        if ring is None:
+            ring = self._rings[fleet] = signing.Keyring(fleet)
         key_expr = str(pub.key_expr)
         pub.put(payload, attachment=signing.sign_ack(key, fleet, self.vehicle, key_expr, payload,
-                                                     time.time()))  # fmt: skip
+                                                     time.time(), ring))  # fmt: skip
 
     def _ack_publisher(self, source: str) -> zenoh.Publisher | _KeyPut:
         """A declared publisher per source (cheaper per put than a key string), for the

@@ -34,8 +34,8 @@ import hmac
 import os
 import secrets
 import threading
-from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NamedTuple
 
 from fabric.errors import FabricError
 
@@ -54,9 +54,8 @@ class SignatureError(FabricError):
     """An attachment that is not a signature, or a key file that is not a key."""
 
 
-@dataclass(frozen=True, slots=True)
-class Signed:
-    """A parsed signature attachment."""
+class Signed(NamedTuple):
+    """A parsed signature attachment (a tuple: made for every signed command)."""
 
     signer: str
     ts_us: int
@@ -124,6 +123,47 @@ def tag(key: bytes, domain: bytes, fleet: str, key_expr: str, signer: str, ts_us
     return hashlib.blake2s(fields, key=key, digest_size=TAG_BYTES).digest()
 
 
+class Keyring:
+    """:func:`tag` for the keys and key expressions one signer or verifier meets, made from
+    a keyed BLAKE2s state that has taken the fields every message on one key shares: a tag
+    copies it and feeds it the rest. The same bytes as :func:`tag`, with one compression
+    less and fewer calls (a command meets them on a cold cache, where each costs µs)."""
+
+    MAX_STATES = 1024
+
+    def __init__(self, fleet: str) -> None:
+        self.fleet = fleet
+        self._states: dict[tuple[bytes, bytes, str], Any] = {}
+
+    def tag(self, key: bytes, domain: bytes, key_expr: str, stamp: bytes, signer: bytes,
+            payload: bytes) -> bytes:  # fmt: skip
+        """``stamp``: the timestamp's 8 bytes; ``signer``: its name's bytes and a NUL."""
+        state = self._states.get((key, domain, key_expr))
+        if state is None:
+            state = self._state(key, domain, key_expr)
+        h = state.copy()
+        h.update(stamp)
+        h.update(signer)
+        h.update(payload)
+        digest: bytes = h.digest()
+        return digest
+
+    def _state(self, key: bytes, domain: bytes, key_expr: str) -> Any:
+        if len(self._states) >= self.MAX_STATES:
+            self._states.clear()
+        state = hashlib.blake2s(_prefix(domain, self.fleet, key_expr), key=key,
+                                digest_size=TAG_BYTES)  # fmt: skip
+        self._states[(key, domain, key_expr)] = state
+        return state
+
+    def verify(self, key: bytes, domain: bytes, key_expr: str, payload: bytes,
+               signed: Signed) -> bool:  # fmt: skip
+        stamp = signed.ts_us.to_bytes(8, "big")
+        expected = self.tag(key, domain, key_expr, stamp, signed.signer.encode() + b"\0",
+                            payload)  # fmt: skip
+        return hmac.compare_digest(expected, signed.tag)
+
+
 def attachment(signer: str, ts_us: int, mac: bytes) -> bytes:
     name = signer.encode()
     return b"".join((MAGIC, ts_us.to_bytes(8, "big"), len(name).to_bytes(1, "big"), name, mac))
@@ -174,7 +214,8 @@ class Signer:
         self.key = key
         self.fleet = fleet
         name = source.encode()
-        self._head, self._name = MAGIC, len(name).to_bytes(1, "big") + name
+        self._name, self._signer = len(name).to_bytes(1, "big") + name, name + b"\0"
+        self._ring = Keyring(fleet)
         self._last_us = 0
         self._lock = threading.Lock()
 
@@ -186,9 +227,15 @@ class Signer:
 
     def sign(self, key_expr: str, payload: bytes, wall: float) -> bytes:
         """The signature of a command put on ``key_expr``."""
-        ts = self._stamp(wall)
-        mac = tag(self.key, COMMAND, self.fleet, key_expr, self.source, ts, payload)
-        return b"".join((self._head, ts.to_bytes(8, "big"), self._name, mac))
+        stamp = self._stamp(wall).to_bytes(8, "big")
+        mac = self._ring.tag(self.key, COMMAND, key_expr, stamp, self._signer, payload)
+        return b"".join((MAGIC, stamp, self._name, mac))
+
+    def framed(self, key_expr: str, payload: bytes, wall: float) -> bytes:
+        """``frame(sign(key_expr, payload, wall), payload)`` in one step."""
+        stamp = self._stamp(wall).to_bytes(8, "big")
+        mac = self._ring.tag(self.key, COMMAND, key_expr, stamp, self._signer, payload)
+        return b"".join((FRAMED, MAGIC, stamp, self._name, mac, payload))
 
     def ack_is_genuine(self, key_expr: str, payload: bytes, data: bytes | None) -> bool:
         """An ack on ``key_expr`` is signed with this source's key."""
@@ -198,14 +245,20 @@ class Signer:
             signed = parse(data)
         except SignatureError:
             return False
-        return verify(self.key, ACK, self.fleet, key_expr, payload, signed)
+        return self._ring.verify(self.key, ACK, key_expr, payload, signed)
 
 
 def sign_ack(key: bytes, fleet: str, vehicle: str, key_expr: str, payload: bytes,
-             wall: float) -> bytes:  # fmt: skip
-    """The vehicle's signature on an ack, made with the secret of the source it answers."""
+             wall: float, ring: Keyring | None = None) -> bytes:  # fmt: skip
+    """The vehicle's signature on an ack, made with the secret of the source it answers
+    (with ``ring``, a :class:`Keyring` of ``fleet``, from its states)."""
     ts = int(wall * 1e6)
-    return attachment(vehicle, ts, tag(key, ACK, fleet, key_expr, vehicle, ts, payload))
+    if ring is None:
+        return attachment(vehicle, ts, tag(key, ACK, fleet, key_expr, vehicle, ts, payload))
+    stamp = ts.to_bytes(8, "big")
+    name = vehicle.encode()
+    mac = ring.tag(key, ACK, key_expr, stamp, name + b"\0", payload)
+    return b"".join((MAGIC, stamp, len(name).to_bytes(1, "big"), name, mac))
 
 
 class ReplayGuard:

@@ -167,6 +167,43 @@ def test_the_tag_is_standard_keyed_blake2s(key: bytes, payload: bytes) -> None:
     assert signing.tag(key, signing.COMMAND, "default", KEY_EXPR, "op", 7, payload) == expected
 
 
+KEY_EXPRS = st.sampled_from(["uav/1/cmd/takeoff", "uav/*/cmd/rtl"])
+DOMAINS = st.sampled_from([signing.COMMAND, signing.ACK])
+
+
+@given(st.binary(min_size=32, max_size=32), KEY_EXPRS, DOMAINS, st.integers(0, 2**63),
+       st.binary(max_size=300))  # fmt: skip
+def test_a_keyring_tags_as_the_plain_tag_does(key: bytes, key_expr: str, domain: bytes, ts: int,
+                                              payload: bytes) -> None:  # fmt: skip
+    ring = signing.Keyring("north")
+    expected = signing.tag(key, domain, "north", key_expr, "op", ts, payload)
+    for _ in range(2):  # its state made, then copied from
+        assert ring.tag(key, domain, key_expr, ts.to_bytes(8, "big"), b"op\0", payload) == expected
+    assert ring.verify(key, domain, key_expr, payload, signing.Signed("op", ts, expected))
+    assert not ring.verify(
+        key, domain, key_expr, payload + b"x", signing.Signed("op", ts, expected)
+    )
+
+
+def test_a_keyring_forgets_its_states_past_its_bound() -> None:
+    ring = signing.Keyring("default")
+    for i in range(signing.Keyring.MAX_STATES + 5):
+        ring.tag(KEY, signing.COMMAND, f"uav/{i}/cmd/takeoff", bytes(8), b"op\0", PAYLOAD)
+    assert len(ring._states) <= signing.Keyring.MAX_STATES
+    assert check(signed())  # a signer's own ring agrees with the plain check
+
+
+def test_a_framed_command_is_its_signature_in_front_of_its_payload() -> None:
+    one, two = signing.Signer("op", KEY), signing.Signer("op", KEY)
+    assert one.framed(KEY_EXPR, PAYLOAD, WALL) == signing.frame(two.sign(KEY_EXPR, PAYLOAD, WALL),
+                                                                 PAYLOAD)  # fmt: skip
+
+
+def test_a_signed_ack_from_a_keyring_verifies_as_a_plain_one() -> None:
+    args = (KEY, "default", "1", "uav/1/ack/operator", PAYLOAD, WALL)
+    assert signing.sign_ack(*args, signing.Keyring("default")) == signing.sign_ack(*args)
+
+
 @given(st.binary(max_size=300))
 def test_a_framed_command_splits_back_into_signature_and_payload(payload: bytes) -> None:
     signature = signed()

@@ -143,6 +143,7 @@ class VehicleCore:
         self.fleet = fleet
         self._keys = {name: signing.decode_key(p.key) for name, p in auth.sources.items()}
         self._guard = signing.ReplayGuard(auth.window_s, floor_us=int(wall * 1e6))
+        self._ring = signing.Keyring(fleet)
         # names nobody may use unsigned: the vehicle's own, ground stations, trusted sources
         self._reserved = {INTERNAL_SOURCE, *config.controller_loss.gcs_sources, *self._keys}
         self.closing = False  # the agent is stopping: no command is taken any more
@@ -420,7 +421,7 @@ class VehicleCore:
         key = self._keys.get(source)
         if key is None:
             return None, ("signature", f"source {source!r} is not trusted by this vehicle")
-        if not signing.verify(key, signing.COMMAND, self.fleet, key_expr, payload, signed):
+        if not self._ring.verify(key, signing.COMMAND, key_expr, payload, signed):
             return None, ("signature", f"the signature of {source!r} does not verify")
         if reason := self._guard.check(source, signed.ts_us, wall):
             return None, ("replay", reason)

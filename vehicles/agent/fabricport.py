@@ -66,6 +66,7 @@ class Admission:
             if policy.gcs or name in gcs_sources
         }
         self.guard = signing.ReplayGuard(authority.window_s, floor_us=int(wall * 1e6))
+        self.ring = signing.Keyring(fleet)
         self.taken = 0
         self.refused = 0
 
@@ -96,7 +97,7 @@ class Admission:
         key = self.keys.get(signed.signer)
         if key is None:
             return f"{signed.signer!r} is not a ground station this vehicle trusts"
-        if not signing.verify(key, signing.COMMAND, self.fleet, key_expr, frames, signed):
+        if not self.ring.verify(key, signing.COMMAND, key_expr, frames, signed):
             return f"the signature of {signed.signer!r} does not verify"
         if reason := self.guard.check(signed.signer, signed.ts_us, wall):
             return reason
