@@ -156,6 +156,30 @@ class Keyring:
         self._states[(key, domain, key_expr)] = state
         return state
 
+    def check(self, keys: dict[str, bytes], source: str, domain: bytes, key_expr: str,
+              head: bytes, payload: bytes) -> tuple[int, str]:  # fmt: skip
+        """(the timestamp, "") of ``head``, a signature by ``source`` whose key is in
+        ``keys`` and whose tag is good over ``payload``; else (0, why not). :func:`parse`
+        and :meth:`verify` in one step: a vehicle does this for every signed command."""
+        n = len(head) - _HEAD - TAG_BYTES
+        if n < 1 or head[:2] != MAGIC or head[_HEAD - 1] != n or n > MAX_SIGNER:
+            try:
+                parse(head)  # raises for each of these, naming what is wrong
+            except SignatureError as exc:
+                return 0, str(exc)
+        name = head[_HEAD:-TAG_BYTES]
+        if name != source.encode():
+            signer = name.decode("ascii", "backslashreplace")
+            return 0, f"signed by {signer!r} but sent as {source!r}"
+        key = keys.get(source)
+        if key is None:
+            return 0, f"source {source!r} is not trusted by this vehicle"
+        stamp = head[2:10]
+        mac = self.tag(key, domain, key_expr, stamp, name + b"\0", payload)
+        if not hmac.compare_digest(mac, head[-TAG_BYTES:]):
+            return 0, f"the signature of {source!r} does not verify"
+        return int.from_bytes(stamp, "big"), ""
+
     def verify(self, key: bytes, domain: bytes, key_expr: str, payload: bytes,
                signed: Signed) -> bool:  # fmt: skip
         stamp = signed.ts_us.to_bytes(8, "big")

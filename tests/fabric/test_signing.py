@@ -193,6 +193,30 @@ def test_a_keyring_forgets_its_states_past_its_bound() -> None:
     assert check(signed())  # a signer's own ring agrees with the plain check
 
 
+@given(st.sampled_from(["operator", "croprow-1", "stranger"]), st.integers(0, 40),
+       st.integers(0, 255), st.booleans())  # fmt: skip
+def test_a_keyring_check_refuses_what_parse_and_verify_refuse(
+    source: str, position: int, flip: int, trusted: bool
+) -> None:
+    data = bytearray(signed("operator"))
+    if position < len(data):
+        data[position] ^= flip
+    head = bytes(data)
+    keys = {"operator": KEY} if trusted else {}
+    ts, reason = signing.Keyring("default").check(keys, source, signing.COMMAND, KEY_EXPR, head,
+                                                  PAYLOAD)  # fmt: skip
+    try:
+        parsed = signing.parse(head)
+    except signing.SignatureError:
+        assert ts == 0
+        assert reason  # its own words (a name not ASCII: not the one it was sent as)
+        return
+    good = parsed.signer == source and trusted and check(head)
+    assert (ts, reason == "") == ((parsed.ts_us, True) if good else (0, False))
+    if parsed.signer != source:
+        assert "but sent as" in reason
+
+
 def test_a_framed_command_is_its_signature_in_front_of_its_payload() -> None:
     one, two = signing.Signer("op", KEY), signing.Signer("op", KEY)
     assert one.framed(KEY_EXPR, PAYLOAD, WALL) == signing.frame(two.sign(KEY_EXPR, PAYLOAD, WALL),

@@ -412,20 +412,13 @@ class VehicleCore:
                 return None, ("unsigned", "unsigned command: this vehicle accepts only "
                               "commands signed by its trusted sources")  # fmt: skip
             return None, None
-        try:
-            signed = signing.parse(attachment)
-        except signing.SignatureError as exc:
-            return None, ("signature", str(exc))
-        if signed.signer != source:
-            return None, ("signature", f"signed by {signed.signer!r} but sent as {source!r}")
-        key = self._keys.get(source)
-        if key is None:
-            return None, ("signature", f"source {source!r} is not trusted by this vehicle")
-        if not self._ring.verify(key, signing.COMMAND, key_expr, payload, signed):
-            return None, ("signature", f"the signature of {source!r} does not verify")
-        if reason := self._guard.check(source, signed.ts_us, wall):
+        ts_us, reason = self._ring.check(self._keys, source, signing.COMMAND, key_expr,
+                                         attachment, payload)  # fmt: skip
+        if reason:
+            return None, ("signature", reason)
+        if reason := self._guard.check(source, ts_us, wall):
             return None, ("replay", reason)
-        self._guard.accept(source, signed.ts_us)
+        self._guard.accept(source, ts_us)
         return auth.sources[source], None
 
     def _authorise(self, policy: SourcePolicy | None, cmd: messages.Command, name: str) -> str:
