@@ -49,6 +49,17 @@ def test_latency_router_table() -> None:
     float(rows[0][8])  # the executed/floor ratio is a number
 
 
+def test_latency_signed_json_sets_signed_beside_unsigned_commands() -> None:
+    out = run_bench("latency", "--agents", "1", "--messages", "4", "--rounds", "2", "--signed",
+                    "--json")  # fmt: skip
+    (row,) = json.loads(out)["rows"]
+    assert row["lost"] == 0  # every command, signed or not, executed and acked
+    assert is_triple(row["signed_executed_ms"])
+    assert is_triple(row["unsigned_mixed_executed_ms"])
+    assert isinstance(row["signing_added_us_p50"], float)
+    assert isinstance(row["signing_paired_us_median"], float)
+
+
 @pytest.mark.slow
 def test_latency_peer_json_with_thesis_baseline_and_plot(tmp_path: Path) -> None:
     plot = tmp_path / "latency.png"
