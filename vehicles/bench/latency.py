@@ -13,9 +13,12 @@ its COMMAND_ACK (setpoints would coalesce). Per agent count, in the same run:
 - *delivered*: publish -> the command in the vehicle agent's callback (the same record),
   to set beside the floor: what the fabric adds before its own work begins;
 - *acked*: publish -> the terminal ``done`` ack received back by the agent;
-- with ``--signed``: *executed* again for commands signed by their source (the vehicle
-  agent checks each signature, timestamp and authority; its acks are signed back), in
-  the same rounds, and what signing adds at p50;
+- with ``--signed``: a further phase per round in which each probe sends unsigned and
+  signed commands in turn (the signed ones by their source, whose signature, timestamp
+  and authority the vehicle agent checks, its acks signed back): *executed* of both,
+  side by side in the same moments of the machine, and what signing adds at p50 (the
+  difference of the two p50s, and the median of the differences between each signed
+  command and the unsigned one just before it);
 - with ``--baseline thesis-tcp``: the same messages through the thesis' architecture
   rebuilt (:mod:`vehicles.bench.thesis`) to the same simulated vehicles.
 
@@ -29,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import random
+import statistics
 import sys
 import time
 from typing import Any
@@ -115,14 +119,16 @@ class Experiment:
         self, topic: str, results: list[dict[str, Any]], n: int, field: str = "at",
         signed: bool = False,
     ) -> dict[str, float]:  # fmt: skip
-        """Trace time (``at`` or ``received``) minus publish time (ms) per message."""
+        """Trace time (``at`` or ``received``) minus publish time (ms) per message (with
+        ``signed``: the signed ones of a mixed phase)."""
         names = [signed_source(f"agent{i + 1}") if signed else f"agent{i + 1}" for i in range(n)]
-        wanted = [(topic, names[i], ident) for i in range(n) for ident in results[i]["sent"]]
+        sent_of = "signed_sent" if signed else "sent"
+        wanted = [(topic, names[i], ident) for i in range(n) for ident in results[i][sent_of]]
         self.traces.wait(wanted, 3.0)
         times = self.traces.at if field == "at" else self.traces.received
         out = {}
         for i, result in enumerate(results):
-            for ident, sent in result["sent"].items():
+            for ident, sent in result[sent_of].items():
                 at = times.get((topic, names[i], ident))
                 if at is not None:
                     out[f"{i}/{ident}"] = (at - sent) * 1000.0
@@ -137,24 +143,24 @@ class Experiment:
         delivered: dict[str, float] = {}
         acked: list[float] = []
         thesis: dict[str, list[float]] = {"executed": [], "acked": []}
+        mixed: dict[str, float] = {}  # the unsigned half of the mixed phase
+        mixed_delivered: dict[str, float] = {}
         signed: dict[str, float] = {}
         signed_delivered: dict[str, float] = {}
         for r in range(rounds):
             count = m // rounds + (1 if r < m % rounds else 0)
             floor |= self._traced("pong", self.phase("floor", n, f"f{n}r{r}", count), n)
-            # unsigned and signed commands take turns going first, so neither always
-            # follows the other's leftovers
-            for op in ("command", "signed")[:: 1 if r % 2 == 0 else -1]:
-                if op == "signed" and self.args.signed:
-                    res = self.phase("signed", n, f"s{n}r{r}", count)
-                    signed |= self._traced("executed", res, n, signed=True)
-                    signed_delivered |= self._traced("executed", res, n, "received", signed=True)
-                elif op == "command":
-                    res = self.phase("command", n, f"c{n}r{r}", count)
-                    executed |= self._traced("executed", res, n)
-                    delivered |= self._traced("executed", res, n, "received")
-                    acked += [(x["acked"][k] - x["sent"][k]) * 1000.0 for x in res
-                              for k in x["acked"] if x["status"].get(k) == "done"]  # fmt: skip
+            res = self.phase("command", n, f"c{n}r{r}", count)
+            executed |= self._traced("executed", res, n)
+            delivered |= self._traced("executed", res, n, "received")
+            acked += [(x["acked"][k] - x["sent"][k]) * 1000.0 for x in res
+                      for k in x["acked"] if x["status"].get(k) == "done"]  # fmt: skip
+            if self.args.signed:  # twice the messages: half of them signed
+                res = self.phase("signed", n, f"s{n}r{r}", 2 * count)
+                mixed |= self._traced("executed", res, n)
+                mixed_delivered |= self._traced("executed", res, n, "received")
+                signed |= self._traced("executed", res, n, signed=True)
+                signed_delivered |= self._traced("executed", res, n, "received", signed=True)
             if self.args.baseline:
                 res = self.phase("thesis", n, f"t{n}r{r}", count)
                 for name in thesis:
@@ -167,9 +173,12 @@ class Experiment:
         if self.args.baseline:
             row.thesis = {name: summarize(values) for name, values in thesis.items()}
         if self.args.signed:
+            row.unsigned_mixed = summarize(mixed.values())
+            row.unsigned_mixed_delivered = summarize(mixed_delivered.values())
             row.signed = summarize(signed.values())
             row.signed_delivered = summarize(signed_delivered.values())
-            row.lost += n * m - len(signed)
+            row.signing_paired_us = paired_us(mixed, signed)
+            row.lost += 2 * n * m - len(signed) - len(mixed)
         return row
 
     def warm_up(self) -> None:
@@ -180,6 +189,19 @@ class Experiment:
             self.phase("signed", n, "ws", 5)
         if self.args.baseline:
             self.phase("thesis", n, "wt", 5)
+
+
+def paired_us(unsigned: dict[str, float], signed: dict[str, float]) -> float:
+    """The median of (signed command ``i`` - unsigned command ``i - 1`` of the same agent
+    and phase), in microseconds: each pair a frame period apart on the same machine."""
+    diffs = []
+    for name, ms in signed.items():
+        agent, ident = name.split("/", 1)
+        tag, _, index = ident.rpartition("-")
+        before = unsigned.get(f"{agent}/{tag}-{int(index) - 1}")
+        if before is not None:
+            diffs.append((ms - before) * 1000.0)
+    return statistics.median(diffs) if diffs else float("nan")
 
 
 def _triple(s: Summary) -> list[object]:
@@ -204,13 +226,16 @@ def tables(rows: list[Row], args: argparse.Namespace) -> str:
                 f"{THESIS_MEAN_MS} ms", render(headers, body)]  # fmt: skip
     if args.signed:
         headers = ["agents", "unsigned executed p50", "mean", "p99", "signed executed p50",
-                   "mean", "p99", "added p50 us", "delivered p50: unsigned", "signed"]  # fmt: skip
-        body = [[r.agents, *_triple(r.executed), *_triple(r.signed),
-                 round(r.signing_added_us, 1), r.delivered.p50,
+                   "mean", "p99", "added p50 us", "paired median us", "delivered p50: unsigned",
+                   "signed"]  # fmt: skip
+        body = [[r.agents, *_triple(r.unsigned_mixed or r.executed), *_triple(r.signed),
+                 round(r.signing_added_us, 1), round(r.signing_paired_us, 1),
+                 (r.unsigned_mixed_delivered or r.delivered).p50,
                  r.signed_delivered.p50 if r.signed_delivered else None]
                 for r in rows if r.signed]  # fmt: skip
-        out += ["", "signed commands, same run (keyed BLAKE2s checked by the vehicle agent, "
-                "acks signed back)", render(headers, body)]  # fmt: skip
+        title = ("signed and unsigned commands in turn from the same probes (keyed BLAKE2s "
+                 "checked by the vehicle agent, acks signed back)")  # fmt: skip
+        out += ["", title, render(headers, body)]
     return "\n".join(out)
 
 

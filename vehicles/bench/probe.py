@@ -90,8 +90,12 @@ class Probe:
         return self._signed
 
     def command(self, job: dict[str, Any]) -> dict[str, Any]:
-        client = self._signing_client(job["key"]) if job.get("key") else self.client
+        """``set_servo`` paced by ``schedule``; with ``key``, every other one signed (the
+        odd ones, under the signing source): both kinds side by side in the same moments
+        of the machine, their publish times in ``sent`` and ``signed_sent``."""
+        signing_client = self._signing_client(job["key"]) if job.get("key") else None
         sent: dict[str, float] = {}
+        signed_sent: dict[str, float] = {}
         acked: dict[str, float] = {}
         status: dict[str, str] = {}
         handles: list[CommandHandle] = []
@@ -102,13 +106,15 @@ class Probe:
 
         for i, due in enumerate(schedule(job)):
             ident = f"{job['tag']}-{i}"
+            signed = signing_client is not None and i % 2 == 1
+            client = signing_client if signed and signing_client else self.client
             pace(due)
-            sent[ident] = time.time()
+            (signed_sent if signed else sent)[ident] = time.time()
             handle = client.send(job["vehicle"], "set_servo", servo_args(i), id=ident)
             handle.add_done_callback(on_done)
             handles.append(handle)
         settle(handles)
-        return {"sent": sent, "acked": acked, "status": status}
+        return {"sent": sent, "signed_sent": signed_sent, "acked": acked, "status": status}
 
     def thesis(self, job: dict[str, Any]) -> dict[str, Any]:
         host, port = job["addr"]
