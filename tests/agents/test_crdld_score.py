@@ -166,12 +166,12 @@ def test_score_command_errors_are_one_line(
 @pytest.mark.skipif(not CRDLD_DEV.is_dir(), reason="shared CRDLD data absent")
 def test_default_method_on_the_crdld_development_images() -> None:
     """Floors at what the detector reaches on the 100 development images (mean 0.684,
-    median 0.700, 97 % of the rows found, precision 0.88) less a margin of 0.05."""
+    median 0.728, 97 % of the rows found, precision 0.89) less a margin of 0.05."""
     results = [score.score_one(s, "default") for s in score.samples("crdld", CRDLD_DEV)]
     assert len(results) == 100
     values = [r.score for r in results]
     assert np.mean(values) >= 0.63
-    assert np.median(values) >= 0.65
+    assert np.median(values) >= 0.67
     assert sum(r.found for r in results) / sum(r.rows for r in results) >= 0.92
     assert sum(r.matched for r in results) / sum(r.considered for r in results) >= 0.83
 
