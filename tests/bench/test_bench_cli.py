@@ -7,11 +7,13 @@ figures are for reading; only their shape and the message counts are checked.
 from __future__ import annotations
 
 import json
+import os
+import signal
 from pathlib import Path
 from typing import Any
 
 import pytest
-from support import run_uav
+from support import UAV, Proc, run_uav
 
 pytestmark = pytest.mark.integration
 
@@ -47,6 +49,40 @@ def test_latency_router_table() -> None:
     assert [r[1] for r in rows] == ["3", "6"]  # messages in all
     assert all(r[-1] == "0" for r in rows)  # none lost
     float(rows[0][8])  # the executed/floor ratio is a number
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_a_bench_killed_with_sigterm_stops_every_process_it_started() -> None:
+    bench = Proc([*UAV, "bench", "latency", "--agents", "1", "--messages", "900"])
+    try:
+        bench.wait_for(r"1 agent\(s\) x 900", 60)  # router, sim, vehicle agent, probe up
+        children = _children(bench.popen.pid)
+        assert len(children) >= 4, children
+        os.kill(bench.popen.pid, signal.SIGTERM)  # the bench alone, as `kill` does
+        bench.popen.wait(30)
+        assert [pid for pid in children if _running(pid)] == []
+    finally:
+        bench.stop()
 
 
 def test_latency_signed_json_sets_signed_beside_unsigned_commands() -> None:

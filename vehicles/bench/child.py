@@ -27,6 +27,29 @@ class ChildError(FabricError):
     """A child did not start, answer or report as expected (a setup failure)."""
 
 
+def _interrupt(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+class TermAsInterrupt:
+    """While entered (on the main thread), SIGTERM raises ``KeyboardInterrupt`` as ^C
+    does, so that a benchmark killed by ``kill`` or a supervisor unwinds through its
+    ``finally`` and stops its children instead of leaving them running."""
+
+    def __init__(self) -> None:
+        self._before: object = None
+
+    def __enter__(self) -> TermAsInterrupt:
+        if threading.current_thread() is threading.main_thread():
+            self._before = signal.signal(signal.SIGTERM, _interrupt)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._before is not None:
+            signal.signal(signal.SIGTERM, self._before)  # type: ignore[arg-type]
+            self._before = None
+
+
 class Child:
     def __init__(
         self,

@@ -34,7 +34,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from vehicles.bench.child import UAV, Child
+from vehicles.bench.child import UAV, Child, TermAsInterrupt
 from vehicles.bench.netns import Network
 
 HOSTS = ("ground", "field", "pi1", "pi2", "vision")
@@ -69,6 +69,7 @@ class Farm:
     def __init__(self, spec: FarmSpec, workdir: Path) -> None:
         self.spec = spec
         self.dir = workdir
+        self._term = TermAsInterrupt()
         self.net = Network(HOSTS)
         self.procs: dict[str, Child] = {}
         self.retired: list[Child] = []  # stopped or killed on purpose (kept for their output)
@@ -269,10 +270,18 @@ class Farm:
             self.path(f"{role}.log").write_text("\n".join(lines) + "\n", encoding="utf-8")
 
     def __enter__(self) -> Farm:
-        return self.start()
+        self._term.__enter__()
+        try:
+            return self.start()
+        except BaseException:
+            self._term.__exit__()
+            raise
 
     def __exit__(self, *exc: object) -> None:
-        self.stop()
+        try:
+            self.stop()
+        finally:
+            self._term.__exit__()
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float, period_s: float = 0.2) -> bool:

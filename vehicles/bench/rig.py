@@ -29,7 +29,7 @@ from fabric import keys, signing
 from fabric.client import Client
 from fabric.messages import Status, Telemetry
 from fabric.session import Profile, free_port, open_session
-from vehicles.bench.child import UAV, Child, ChildError
+from vehicles.bench.child import UAV, Child, ChildError, TermAsInterrupt
 
 Mode = Literal["router", "peer"]
 
@@ -98,6 +98,7 @@ class Rig:
     def __init__(self, spec: RigSpec) -> None:
         self.spec = spec
         self.children: list[Child] = []
+        self._term = TermAsInterrupt()
         self.vehicle_ids = [str(i + 1) for i in range(spec.vehicles)]
         self.vehicles: list[Child] = []
         self.thesis_addrs: list[tuple[str, int]] = []
@@ -263,10 +264,14 @@ class Rig:
             self._dir.cleanup()
 
     def __enter__(self) -> Rig:
+        self._term.__enter__()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.close()
+        try:
+            self.close()
+        finally:
+            self._term.__exit__()
 
 
 def run_job(children: list[Child], jobs: list[dict[str, Any]], timeout_s: float) -> list[Any]:
