@@ -36,17 +36,11 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.vision import loess
-from agents.vision.vanishing import Comb
+from agents.vision.vanishing import HEIGHT, N_BANDS, WIDTH, XC, Comb, T  # the comb's bands
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
 INTP = npt.NDArray[np.intp]
-WIDTH = 320
-HEIGHT = 240
-XC = (WIDTH - 1) / 2.0
-BAND_ROWS = 8
-N_BANDS = HEIGHT // BAND_ROWS
-T: F64 = (np.arange(N_BANDS) * BAND_ROWS + (BAND_ROWS - 1) / 2.0 - (HEIGHT - 1) / 2.0) / HEIGHT
 SIGMA = 0.2  # observation window, in spacings
 STEP = 1.0 / 12.0
 EDGE = 0.3  # a band counts when the row lies this many spacings inside the image
