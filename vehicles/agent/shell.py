@@ -257,6 +257,12 @@ class VehicleAgent:
                 if self.core.stop_settled():
                     break
             self._turn()
+        self.report_stop()
+
+    def report_stop(self) -> None:
+        """Log whether the autopilot showed the stop action within ``stop_wait_s``."""
+        action = self.core.stop_action
+        assert action is not None
         with self.lock:
             settled, mode = self.core.stop_settled(), self.core.model.mode
         if settled:

@@ -370,7 +370,7 @@ class Swarm:
             waiting = [m for m in waiting if not m.failed and not _settled(m)]
         for member in acting:
             if not member.failed:
-                member.guarded(_report_stop, member)
+                member.guarded(member.report_stop)
 
     def _stop_one(self, member: Member, now: float, acting: list[Member]) -> None:
         with member.lock:
@@ -404,15 +404,3 @@ class Swarm:
 def _settled(member: Member) -> bool:
     with member.lock:
         return member.core.stop_settled()
-
-
-def _report_stop(member: Member) -> None:
-    action = member.core.stop_action
-    assert action is not None
-    with member.lock:
-        settled, mode = member.core.stop_settled(), member.core.model.mode
-    if settled:
-        log.warning("stopping: %s commanded, the autopilot shows %s", action.command, mode)
-    else:
-        log.error("stopping: the autopilot did not show %s within %g s (still %s)",
-                  action.command, member.config.stop_wait_s, mode)  # fmt: skip
