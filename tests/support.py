@@ -113,3 +113,16 @@ def run_uav(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[
     return subprocess.run(
         [*UAV, *args], capture_output=True, text=True, timeout=timeout_s, cwd=ROOT, check=False
     )
+
+
+SPEEDUP = "5"  # simulated seconds per wall second for start_sim
+
+
+def start_sim(count: int, base_port: int = 0) -> tuple[Proc, list[str]]:
+    """``uav sim --count`` copters at ``SPEEDUP``; the process and each one's autopilot."""
+    sim = Proc([*UAV, "sim", "--count", str(count), "--base-port", str(base_port),
+                "--speedup", SPEEDUP])  # fmt: skip
+    sim.wait_for("^ready")
+    ports = [re.search(r"tcp:(\S+)", ln).group(1)  # type: ignore[union-attr]
+             for ln in sim.lines if ln.startswith("vehicle ")]  # fmt: skip
+    return sim, [f"tcp:{p}" for p in ports]

@@ -5,14 +5,13 @@ from __future__ import annotations
 import json
 import queue
 import random
-import re
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 import zenoh
-from support import UAV, Proc, free_port
+from support import UAV, Proc, free_port, start_sim
 
 from fabric import keys, messages
 from fabric.client import Client
@@ -22,16 +21,6 @@ from fabric.session import Profile, open_session
 
 pytestmark = pytest.mark.integration
 BLOCK = zenoh.CongestionControl.BLOCK
-SPEEDUP = "5"
-
-
-def start_sim(count: int, base_port: int = 0) -> tuple[Proc, list[str]]:
-    sim = Proc([*UAV, "sim", "--count", str(count), "--base-port", str(base_port),
-                "--speedup", SPEEDUP])  # fmt: skip
-    sim.wait_for("^ready")
-    ports = [re.search(r"tcp:(\S+)", ln).group(1)  # type: ignore[union-attr]
-             for ln in sim.lines if ln.startswith("vehicle ")]  # fmt: skip
-    return sim, [f"tcp:{p}" for p in ports]
 
 
 def start_vehicle(vid: str, autopilot: str, router: str, config: Path | None = None) -> Proc:

@@ -8,14 +8,13 @@ from __future__ import annotations
 import contextlib
 import logging
 import random
-import re
 import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
 
 import pytest
-from support import UAV, Proc, endpoint, free_port
+from support import UAV, Proc, endpoint, free_port, start_sim
 
 from fabric.client import Client
 from fabric.messages import Status, Telemetry
@@ -25,7 +24,6 @@ from vehicles.agent.config import VehicleConfig
 from vehicles.agent.swarm import Swarm
 
 pytestmark = pytest.mark.integration
-SPEEDUP = "5"
 
 
 def free_base(span: int) -> int:
@@ -45,15 +43,6 @@ def free_base(span: int) -> int:
                 sock.close()
         return base
     raise AssertionError("no free port range")
-
-
-def start_sim(count: int, base_port: int) -> tuple[Proc, list[str]]:
-    sim = Proc([*UAV, "sim", "--count", str(count), "--base-port", str(base_port),
-                "--speedup", SPEEDUP])  # fmt: skip
-    sim.wait_for("^ready")
-    ports = [re.search(r"tcp:(\S+)", ln).group(1)  # type: ignore[union-attr]
-             for ln in sim.lines if ln.startswith("vehicle ")]  # fmt: skip
-    return sim, [f"tcp:{p}" for p in ports]
 
 
 class Links:
