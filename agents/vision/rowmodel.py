@@ -57,9 +57,11 @@ F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 INTP = npt.NDArray[np.intp]
 U8 = npt.NDArray[np.uint8]
+U16 = npt.NDArray[np.uint16]
 BAND_CENTRES: F64 = centreline.BAND_CENTRES
-_EXG_SUM = np.array([[-1.0, 1.0], [2.0, 1.0], [-1.0, 1.0]], dtype=np.float32)
-_DARK = np.float32(3.0 * BAND_ROWS * 4.0)  # a black cell's index is 0, not noise / noise
+_DARK = 3 * BAND_ROWS * 4  # a black cell's index is 0, not noise / noise
+# (excess green, brightness + _DARK, blue - red) from a cell's (B, G, R) sums
+_CELL_MIX = np.array([[-1, 2, -1, 0], [1, 1, 1, _DARK], [1, 0, -1, 0]], dtype=np.float32)
 MAX_ROWS = rowlines.MAX_ROWS  # rows reported on each side of the centre row
 SUPPORTED = 0.4  # support at which a row really shows
 CONFIDENCE_ROWS = 3  # the best-shown rows the confidence looks at
@@ -159,33 +161,38 @@ def vegetation(frame: U8) -> F32:
     return _index(_cells(frame))
 
 
-def _cells(frame: U8) -> npt.NDArray[np.uint16]:
-    """(30, 960) uint16: each 8x1 cell's sums of B, G, R over its 8 rows (320x240 view)."""
+Cells = tuple[U16, U16, U16]
+
+
+def _cells(frame: U8) -> Cells:
+    """Per 8x1 cell of the 320x240 view, from its sums of B, G, R over its 8 rows, three
+    (30, 320) uint16 planes: the excess green ``2G - R - B`` (0 where negative), the
+    brightness ``B + G + R`` plus ``_DARK`` and ``B - R`` (0 where negative)."""
     img = np.ascontiguousarray(_work_image(frame[:, :, :3]))
-    out: npt.NDArray[np.uint16] = np.add.reduce(
-        img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3), axis=1, dtype=np.uint16
-    )
+    sums = np.add.reduce(img.reshape(N_BANDS, BAND_ROWS, WORK_WIDTH * 3), axis=1, dtype=np.uint16)
+    # one pass of OpenCV's channel mix gives all three (the outer channels weigh alike in
+    # the first two, so RGB frames index as BGR ones); integers, exact
+    mixed = cv2.transform(sums.reshape(N_BANDS, WORK_WIDTH, 3), _CELL_MIX)
+    exg, lit, blue = (np.asarray(c, np.uint16) for c in cv2.split(mixed))
+    return exg, lit, blue
+
+
+def _index(cells: Cells) -> F32:
+    out: F32 = np.asarray(cv2.divide(cells[0], cells[1], dtype=cv2.CV_32F), np.float32)
     return out
 
 
-def _index(sums: npt.NDArray[np.uint16]) -> F32:
-    # one small product gives each cell's excess green and its brightness (B, G, R or R, G, B:
-    # the outer channels weigh alike)
-    both = sums.reshape(N_BANDS * WORK_WIDTH, 3).astype(np.float32) @ _EXG_SUM
-    out: F32 = (np.maximum(both[:, 0], 0.0) / (both[:, 1] + _DARK)).reshape(N_BANDS, WORK_WIDTH)
-    return out
-
-
-def sky_bands(sums: npt.NDArray[np.uint16]) -> npt.NDArray[np.bool_]:
+def sky_bands(cells: Cells) -> npt.NDArray[np.bool_]:
     """(30,) the bands that show the sky: at least ``SKY_SHARE`` of their cells bright and
-    bluer than red by ``SKY_BLUE`` (BGR cell sums, ``_cells``). Crop rows lie on the ground,
+    bluer than red by ``SKY_BLUE`` (``_cells`` of a BGR frame). Crop rows lie on the ground,
     below the horizon: a row of trees against the sky at a field's edge has its gaps there,
     and a field seen towards the horizon has its sky above the rows, where none are."""
-    cells = sums.reshape(N_BANDS, WORK_WIDTH, 3)
-    b, r = cells[:, :, 0].astype(np.int32), cells[:, :, 2]
-    bright = np.add.reduce(cells, axis=2, dtype=np.int32) > 3 * BAND_ROWS * SKY_BRIGHT
-    sky = bright & (b - r > BAND_ROWS * SKY_BLUE)
-    out: npt.NDArray[np.bool_] = np.add.reduce(sky, axis=1) >= SKY_SHARE * WORK_WIDTH
+    _, lit, blue = cells
+    bright = 3 * BAND_ROWS * SKY_BRIGHT + _DARK
+    if not cv2.minMaxLoc(lit)[1] > bright:
+        return np.zeros(N_BANDS, np.bool_)
+    sky = (lit > bright) & (blue > BAND_ROWS * SKY_BLUE)
+    out: npt.NDArray[np.bool_] = np.count_nonzero(sky, axis=1) >= SKY_SHARE * WORK_WIDTH
     return out
 
 

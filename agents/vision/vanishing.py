@@ -102,12 +102,15 @@ class _Grid:
 
     qs: F64  # (nq,)
     ds: F64  # (nD,)
-    lo: INTP  # (nq * nD, NB / 2) flat index of the bin below each band pair's period (the
-    frac: F32  # zero bin if not measurable) and the fraction towards the next
-    lo1: INTP  # (nq * nD, NB) the same per band, for the fundamental
-    frac1: F32
-    lo2: INTP  # and the 2nd harmonic
-    frac2: F32
+    # Linear interpolation between spectrum bins as a take and a weighted sum: flat
+    # (band, bin) indices of the bins below and above each period (the zero bin if not
+    # measurable) and their weights, (nq * nD, bands, 2)
+    at: INTP  # (nq * nD, NB / 2, 2) each band pair's mean period, for the incoherent score
+    wt: F32
+    at1: INTP  # (nq * nD, NB, 2) each band's period, for the fundamental
+    wt1: F32
+    at2: INTP  # and the 2nd harmonic
+    wt2: F32
     whiten: F64  # (nq * nD,) D ** -WHITEN
     phases: C64  # (nq, NB, n): exp(2 pi i sigma tau_b) over the sigma grid
     doubled: C64  # (nq, NB, n): its square, for the 2nd harmonic
@@ -132,17 +135,19 @@ def _sigmas() -> F64:
     return np.linspace(-SIGMA_MAX, SIGMA_MAX, n + 1)
 
 
-def _bins(periods: F64, m: float, bands: int = N_BANDS) -> tuple[INTP, F64]:
-    """Flat (band, bin) index of the bin below harmonic ``m`` of each band's period
-    (bands last) and the fraction to the next; unmeasurable periods (and negative ones)
-    point at the zero bin."""
+def _bins(periods: F64, m: float, bands: int = N_BANDS) -> tuple[INTP, F32]:
+    """(..., bands, 2) flat (band, bin) indices of the bins below and above harmonic ``m`` of
+    each band's period (bands last) and their interpolation weights; unmeasurable periods
+    (and negative ones) point at the zero bin."""
     ok = (periods >= PERIOD_MIN) & (periods <= PERIOD_MAX)
     pos = np.where(ok, m * FFT_SIZE / np.where(ok, periods, 1.0), N_BINS - 1)
     pos = np.minimum(pos, N_BINS - 1)
     lo = np.minimum(pos.astype(np.intp), N_BINS - 2)
     frac = np.where(ok, pos - lo, 0.0)
     lo = np.where(ok, lo, N_BINS - 1) + np.arange(bands) * N_BINS
-    return lo, frac
+    at = np.stack([lo, np.where(ok, lo + 1, lo)], axis=-1)
+    wt = np.stack([1.0 - frac, frac], axis=-1).astype(np.float32)
+    return at, wt
 
 
 def _periods(q: F64, d: F64) -> F64:
@@ -164,30 +169,27 @@ def _grid(lo: float, hi: float) -> _Grid:
     # pair's mean period: half the work, the same ranking
     pair = np.where((periods[:, 0::2] > 0) & (periods[:, 1::2] > 0),
                     0.5 * (periods[:, 0::2] + periods[:, 1::2]), -1.0)  # fmt: skip
-    low, frac = _bins(pair, 1.0, N_BANDS // 2)
-    lo1, frac1 = _bins(periods, 1.0)
-    lo2, frac2 = _bins(periods, 2.0)
+    at, wt = _bins(pair, 1.0, N_BANDS // 2)
+    at1, wt1 = _bins(periods, 1.0)
+    at2, wt2 = _bins(periods, 2.0)
     tau = T[None, :] / np.maximum(1.0 + qs[:, None] * T[None, :], 1e-3)
     turn = 2j * np.pi * tau[:, :, None] * _sigmas()[None, None, :]
     phases, doubled = (np.exp(m * turn).astype(np.complex64) for m in (1.0, 2.0))
-    f32 = np.float32
-    return _Grid(qs, ds, low, frac.astype(f32), lo1, frac1.astype(f32), lo2, frac2.astype(f32),
-                 dd**-WHITEN, phases, doubled)  # fmt: skip
+    return _Grid(qs, ds, at, wt, at1, wt1, at2, wt2, dd**-WHITEN, phases, doubled)
 
 
 def _spectra(prof: F32) -> tuple[C64, float]:
     """The bands' spectra referred to the image centre (NB, N_BINS) complex64 (bin 0, the
     mean, and the last bin 0), and the total vegetation (sum of |profile| over the windowed
     bands)."""
-    bands = prof.reshape(N_BANDS, -1, WIDTH).sum(axis=1) * _window()
-    buf = np.zeros((N_BANDS, FFT_SIZE), np.float32)
-    buf[:, :WIDTH] = bands
+    bands = prof * _window()
+    buf = cv2.copyMakeBorder(bands, 0, 0, 0, FFT_SIZE - WIDTH, cv2.BORDER_CONSTANT, value=0.0)
     # the packed real transform: Re0, (Re_k, Im_k) for k = 1 .., so bins 1.. are complex pairs
     packed = np.asarray(cv2.dft(buf, flags=cv2.DFT_ROWS), np.float32)
     z = np.zeros((N_BANDS, N_BINS), np.complex64)
-    z[:, 1 : N_BINS - 1] = packed[:, 1 : 2 * N_BINS - 3].view(np.complex64)
-    z *= _centre_shift()
-    return z, float(np.abs(bands).sum())
+    # bin 0 stays 0, and the last bin is zeroed by the shift
+    np.multiply(packed[:, 1 : 2 * N_BINS - 1].view(np.complex64), _centre_shift()[1:], out=z[:, 1:])
+    return z, float(cv2.norm(bands, cv2.NORM_L1))
 
 
 @cache
@@ -201,10 +203,13 @@ def _centre_shift() -> C64:
 
 @cache
 def _harmonics() -> tuple[INTP, INTP, INTP]:
-    """Bins of the 2nd harmonic and the two sub-harmonics (the zero bin beyond the range)."""
+    """Flat (band pair, bin) indices of each bin's 2nd harmonic and its two sub-harmonics
+    (the zero bin beyond the range)."""
     bins = np.arange(N_BINS)
     double = np.where(2 * bins < N_BINS - 1, 2 * bins, N_BINS - 1)
-    return double, np.rint(bins / 2.0).astype(np.intp), np.rint(bins / 3.0).astype(np.intp)
+    row = (np.arange(N_BANDS // 2) * N_BINS)[:, None]
+    half, third = (np.rint(bins / m).astype(np.intp) for m in (2.0, 3.0))
+    return row + double, row + half, row + third
 
 
 def _incoherent(z: C64, grid: _Grid) -> F64:
@@ -212,18 +217,14 @@ def _incoherent(z: C64, grid: _Grid) -> F64:
     mag = np.abs(z)
     mag = mag[0::2] + mag[1::2]
     double, half, third = _harmonics()
-    harm = (mag + HARMONIC * mag[:, double] - np.maximum(mag[:, half], mag[:, third])).ravel()
-    low = harm.take(grid.lo)
-    high = harm.take(grid.lo + 1, mode="clip")
-    score = (low + (high - low) * grid.frac).sum(axis=1, dtype=np.float64)
+    harm = mag + HARMONIC * mag.take(double) - np.maximum(mag.take(half), mag.take(third))
+    score = np.einsum("ijk,ijk->i", harm.take(grid.at), grid.wt, dtype=np.float64)
     out: F64 = score * grid.whiten
     return out
 
 
-def _lerp(z: C64, lo: INTP, frac: F32) -> npt.NDArray[np.complex64]:
-    flat = z.ravel()
-    low = flat.take(lo)
-    out: npt.NDArray[np.complex64] = low + (flat.take(lo + 1, mode="clip") - low) * frac
+def _lerp(z: C64, at: INTP, wt: F32) -> npt.NDArray[np.complex64]:
+    out: npt.NDArray[np.complex64] = np.einsum("ijk,ijk->ij", z.take(at), wt)
     return out
 
 
@@ -231,8 +232,8 @@ def _scan(z: C64, grid: _Grid, top: INTP) -> tuple[int, int, float, complex]:
     """The coherent score over the sigma grid for the grid combs ``top``: the best one's
     index in ``top``, its sigma index, score and fundamental sum."""
     iq = top // len(grid.ds)
-    z1 = _lerp(z, grid.lo1[top], grid.frac1[top])[:, None, :]
-    z2 = _lerp(z, grid.lo2[top], grid.frac2[top])[:, None, :]
+    z1 = _lerp(z, grid.at1[top], grid.wt1[top])[:, None, :]
+    z2 = _lerp(z, grid.at2[top], grid.wt2[top])[:, None, :]
     s1 = np.matmul(z1, grid.phases[iq])[:, 0, :]
     s2 = np.matmul(z2, grid.doubled[iq])[:, 0, :]
     score = (np.abs(s1) + HARMONIC * np.abs(s2)) * grid.whiten[top][:, None]
