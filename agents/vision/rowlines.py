@@ -144,16 +144,22 @@ def _fit_comb(obs: F64, w: F64, ks: F64) -> tuple[F64, F64] | None:
     return coef[0] + coef[2] * T, coef[1] + coef[3] * T
 
 
+# The 2x2 normal equations of a weighted line, ``S = [[s0, s1], [s1, s2]]`` from
+# ``s = (sum w, sum w t, sum w t^2)``: ``adj(S) = s @ _ADJ`` and ``det(S) = s _DET s``.
+_ADJ = np.array([[0, 0, 0, 1], [0, -1, -1, 0], [1, 0, 0, 0]], dtype=np.float64)
+_DET = np.array([[0, 0, 0.5], [0, -1, 0], [0.5, 0, 0]])
+
+
 def _line_fit(obs: F64, w: F64, x: F64) -> F64:
     """Per row, the weighted line ``a + b t`` of ``obs`` at every band (``x`` where the
     weights cannot fix one)."""
     s = w @ _POWERS  # (K, 3): sum w, w t, w t^2
     r = (w * obs) @ _POWERS[:, :2]
-    det = s[:, 0] * s[:, 2] - s[:, 1] * s[:, 1]
-    ok = det > 1e-6 * np.maximum(s[:, 0] * s[:, 0], 1e-300)
-    slope = np.where(ok, (s[:, 0] * r[:, 1] - s[:, 1] * r[:, 0]) / np.where(ok, det, 1.0), 0.0)
-    inter = (r[:, 0] - slope * s[:, 1]) / np.maximum(s[:, 0], 1e-300)
-    out: F64 = np.where(ok[:, None], inter[:, None] + slope[:, None] * T[None, :], x)
+    det = np.einsum("ki,ij,kj->k", s, _DET, s)
+    ok = det > 1e-6 * np.square(s[:, 0])
+    adj = (s @ _ADJ).reshape(-1, 2, 2)
+    coef = np.einsum("kij,kj->ki", adj, r) / np.where(ok, det, 1.0)[:, None]
+    out: F64 = np.where(ok[:, None], coef @ _POWERS[:, :2].T, x)
     return out
 
 
