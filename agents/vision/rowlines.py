@@ -145,9 +145,8 @@ def _fit_comb(obs: F64, w: F64, ks: F64) -> tuple[F64, F64] | None:
 
 
 # The 2x2 normal equations of a weighted line, ``S = [[s0, s1], [s1, s2]]`` from
-# ``s = (sum w, sum w t, sum w t^2)``: ``adj(S) = s @ _ADJ`` and ``det(S) = s _DET s``.
+# ``s = (sum w, sum w t, sum w t^2)``: ``adj(S) = s @ _ADJ``.
 _ADJ = np.array([[0, 0, 0, 1], [0, -1, -1, 0], [1, 0, 0, 0]], dtype=np.float64)
-_DET = np.array([[0, 0, 0.5], [0, -1, 0], [0.5, 0, 0]])
 
 
 def _line_fit(obs: F64, w: F64, x: F64) -> F64:
@@ -155,8 +154,9 @@ def _line_fit(obs: F64, w: F64, x: F64) -> F64:
     weights cannot fix one)."""
     s = w @ _POWERS  # (K, 3): sum w, w t, w t^2
     r = (w * obs) @ _POWERS[:, :2]
-    det = np.einsum("ki,ij,kj->k", s, _DET, s)
-    ok = det > 1e-6 * np.square(s[:, 0])
+    s0 = s[:, 0]
+    det = s0 * s[:, 2] - np.square(s[:, 1])
+    ok = det > 1e-6 * np.square(s0)
     adj = (s @ _ADJ).reshape(-1, 2, 2)
     coef = np.einsum("kij,kj->ki", adj, r) / np.where(ok, det, 1.0)[:, None]
     out: F64 = np.where(ok[:, None], coef @ _POWERS[:, :2].T, x)

@@ -192,7 +192,7 @@ def sky_bands(cells: Cells) -> npt.NDArray[np.bool_]:
     if not cv2.minMaxLoc(lit)[1] > bright:
         return np.zeros(N_BANDS, np.bool_)
     sky = (lit > bright) & (blue > BAND_ROWS * SKY_BLUE)
-    out: npt.NDArray[np.bool_] = np.count_nonzero(sky, axis=1) >= SKY_SHARE * WORK_WIDTH
+    out: npt.NDArray[np.bool_] = np.add.reduce(sky, axis=1) >= SKY_SHARE * WORK_WIDTH
     return out
 
 

@@ -107,13 +107,12 @@ class _Grid:
     # measurable) and their weights, (nq * nD, bands, 2)
     at: INTP  # (nq * nD, NB / 2, 2) each band pair's mean period, for the incoherent score
     wt: F32
-    at1: INTP  # (nq * nD, NB, 2) each band's period, for the fundamental
-    wt1: F32
-    at2: INTP  # and the 2nd harmonic
-    wt2: F32
+    at12: INTP  # (nq * nD, 2, NB, 2) each band's period: the fundamental, the 2nd harmonic
+    wt12: F32
     whiten: F64  # (nq * nD,) D ** -WHITEN
-    phases: C64  # (nq, NB, n): exp(2 pi i sigma tau_b) over the sigma grid
-    doubled: C64  # (nq, NB, n): its square, for the 2nd harmonic
+    # (nq, 2, NB, n): exp(2 pi i sigma tau_b) over the sigma grid, and its square (for the
+    # 2nd harmonic)
+    phases: C64
 
 
 @cache
@@ -170,12 +169,12 @@ def _grid(lo: float, hi: float) -> _Grid:
     pair = np.where((periods[:, 0::2] > 0) & (periods[:, 1::2] > 0),
                     0.5 * (periods[:, 0::2] + periods[:, 1::2]), -1.0)  # fmt: skip
     at, wt = _bins(pair, 1.0, N_BANDS // 2)
-    at1, wt1 = _bins(periods, 1.0)
-    at2, wt2 = _bins(periods, 2.0)
+    (at1, wt1), (at2, wt2) = _bins(periods, 1.0), _bins(periods, 2.0)
     tau = T[None, :] / np.maximum(1.0 + qs[:, None] * T[None, :], 1e-3)
-    turn = 2j * np.pi * tau[:, :, None] * _sigmas()[None, None, :]
-    phases, doubled = (np.exp(m * turn).astype(np.complex64) for m in (1.0, 2.0))
-    return _Grid(qs, ds, at, wt, at1, wt1, at2, wt2, dd**-WHITEN, phases, doubled)
+    turn = 2j * np.pi * tau[:, None, :, None] * _sigmas()[None, None, None, :]
+    phases = np.exp(np.array([1.0, 2.0])[None, :, None, None] * turn).astype(np.complex64)
+    return _Grid(qs, ds, at, wt, np.stack([at1, at2], axis=1), np.stack([wt1, wt2], axis=1),
+                 dd**-WHITEN, phases)  # fmt: skip
 
 
 def _spectra(prof: F32) -> tuple[C64, float]:
@@ -218,27 +217,23 @@ def _incoherent(z: C64, grid: _Grid) -> F64:
     mag = mag[0::2] + mag[1::2]
     double, half, third = _harmonics()
     harm = mag + HARMONIC * mag.take(double) - np.maximum(mag.take(half), mag.take(third))
-    score = np.einsum("ijk,ijk->i", harm.take(grid.at), grid.wt, dtype=np.float64)
+    score = np.einsum("ijk,ijk->i", harm.take(grid.at), grid.wt)
     out: F64 = score * grid.whiten
     return out
 
 
-def _lerp(z: C64, at: INTP, wt: F32) -> npt.NDArray[np.complex64]:
-    out: npt.NDArray[np.complex64] = np.einsum("ijk,ijk->ij", z.take(at), wt)
-    return out
+_HARMONIC_WEIGHTS = np.array([1.0, HARMONIC], dtype=np.float32)
 
 
 def _scan(z: C64, grid: _Grid, top: INTP) -> tuple[int, int, float, complex]:
     """The coherent score over the sigma grid for the grid combs ``top``: the best one's
     index in ``top``, its sigma index, score and fundamental sum."""
-    iq = top // len(grid.ds)
-    z1 = _lerp(z, grid.at1[top], grid.wt1[top])[:, None, :]
-    z2 = _lerp(z, grid.at2[top], grid.wt2[top])[:, None, :]
-    s1 = np.matmul(z1, grid.phases[iq])[:, 0, :]
-    s2 = np.matmul(z2, grid.doubled[iq])[:, 0, :]
-    score = (np.abs(s1) + HARMONIC * np.abs(s2)) * grid.whiten[top][:, None]
+    # each band's response at the comb's period and at its 2nd harmonic, (top, 2, NB)
+    at = np.einsum("ihjk,ihjk->ihj", z.take(grid.at12[top]), grid.wt12[top])
+    sums = np.matmul(at[:, :, None, :], grid.phases[top // len(grid.ds)])[:, :, 0, :]
+    score = np.einsum("ihs,h->is", np.abs(sums), _HARMONIC_WEIGHTS) * grid.whiten[top][:, None]
     k, j = divmod(int(np.argmax(score)), score.shape[1])
-    return k, j, float(score[k, j]), complex(s1[k, j])
+    return k, j, float(score[k, j]), complex(sums[k, 0, j])
 
 
 def search(prof: F32, q_range: tuple[float, float] | None = None) -> Comb:
