@@ -182,7 +182,8 @@ def _spectra(prof: F32) -> tuple[C64, float]:
     mean, and the last bin 0), and the total vegetation (sum of |profile| over the windowed
     bands)."""
     bands = prof * _window()
-    buf = cv2.copyMakeBorder(bands, 0, 0, 0, FFT_SIZE - WIDTH, cv2.BORDER_CONSTANT, value=0.0)
+    buf = np.zeros((N_BANDS, FFT_SIZE), np.float32)
+    buf[:, :WIDTH] = bands
     # the packed real transform: Re0, (Re_k, Im_k) for k = 1 .., so bins 1.. are complex pairs
     packed = np.asarray(cv2.dft(buf, flags=cv2.DFT_ROWS), np.float32)
     z = np.zeros((N_BANDS, N_BINS), np.complex64)
