@@ -1,4 +1,4 @@
-"""A short chaos run: random faults for about a minute on a farm flying circle missions,
+"""A short chaos run: random faults for 40 s on a farm flying circle missions,
 every invariant checked after each fault and over the whole run (``uav bench chaos``)."""
 
 from __future__ import annotations
@@ -21,9 +21,11 @@ def chaos_farm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Farm]:
     yield from make_farm(FarmSpec(seed=7), tmp_path_factory.mktemp("chaos"))
 
 
-def test_a_minute_of_random_faults_breaks_no_invariant(chaos_farm: Farm) -> None:
-    names = [n for n in FAULTS if n != "link-60s"]
-    report = run_chaos(chaos_farm, 60.0, random.Random(7), names)
+def test_random_faults_for_40_s_break_no_invariant(chaos_farm: Farm) -> None:
+    # the short faults, so that 40 s draw several (the long ones each have their own test in
+    # test_faults.py, and `uav bench chaos` draws them all)
+    names = [n for n in FAULTS if n not in ("link-10s", "link-60s", "lossy")]
+    report = run_chaos(chaos_farm, 40.0, random.Random(7), names)
     s = summary(report)
     print(s)
     assert report.violations() == []
