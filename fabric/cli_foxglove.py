@@ -7,8 +7,8 @@ import argparse
 import time
 from typing import Any
 
-from fabric import session
-from fabric.cli_record import PROGRESS_EVERY_S, add_selection, describe, stop_on_signals
+from fabric import session, signals
+from fabric.cli_record import PROGRESS_EVERY_S, add_selection, describe
 
 DEFAULT_PORT = 8765
 
@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from fabric.live import FoxgloveSink  # noqa: PLC0415
     from fabric.tap import Tap, pump  # noqa: PLC0415
 
-    stop = stop_on_signals()
+    stop = signals.stop_on_signals()
     with session.open_session(session.profile_from_args(args)) as zs:
         sink = FoxgloveSink(args.host, args.port)
         try:

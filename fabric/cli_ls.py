@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 import time
@@ -24,7 +23,7 @@ from typing import Any
 
 import zenoh
 
-from fabric import discovery, keys, messages, presence, session
+from fabric import discovery, keys, messages, presence, session, signals
 from fabric.errors import DecodeError, FabricError, InvalidKeyError
 from fabric.messages import AgentStatus, Status
 
@@ -130,10 +129,7 @@ def run(args: argparse.Namespace) -> int:
             _print(profile.fleet, online, clash, states.of(online[1]), args.json)
             states.close()
             return 0
-        stop = threading.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
-        _watch(zs, profile.fleet, args.json, stop)
+        _watch(zs, profile.fleet, args.json, signals.stop_on_signals())
     return 0
 
 
@@ -176,7 +172,7 @@ def _watch(zs: zenoh.Session, fleet: str, as_json: bool, stop: threading.Event) 
     directory = discovery.Directory(zs, changed)
     statuses = zs.declare_subscriber(keys.telemetry(keys.ALL, "status"), on_status)
     states = AgentStates(zs, on_state)
-    stop.wait()
+    signals.wait(stop)
     states.close()
     statuses.undeclare()
     directory.close()

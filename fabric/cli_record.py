@@ -4,7 +4,6 @@ MCAP file (for Foxglove, and for replay), and a recording back onto the fabric."
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import time
@@ -12,7 +11,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from fabric import keys, session
+from fabric import keys, session, signals
 from fabric.errors import FabricError
 
 PROGRESS_EVERY_S = 10.0
@@ -38,13 +37,6 @@ def add_selection(parser: argparse.ArgumentParser) -> None:
         help="camera frames too: of these cameras (uav/<id>/camera/<name>), or all without "
         "a list (frames are large: 320x240 BGR is 230 kB)",
     )  # fmt: skip
-
-
-def stop_on_signals() -> threading.Event:
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    return stop
 
 
 def describe(args: argparse.Namespace) -> str:
@@ -77,7 +69,7 @@ def run_record(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:
         raise FabricError(f"{out} exists: choose another --out, or --force to overwrite it")
     profile = session.profile_from_args(args)
-    stop = stop_on_signals()
+    stop = signals.stop_on_signals()
     started, wall = time.monotonic(), datetime.now(UTC)
     with session.open_session(profile) as zs:
         sink = McapSink(out)
@@ -157,7 +149,7 @@ def run_replay(args: argparse.Namespace) -> int:
     options = ReplayOptions(args.speed, args.vehicles, commands=args.commands, acks=args.acks,
                             products=not args.no_products)  # fmt: skip
     recorded = recorded_keys(path)
-    stop = stop_on_signals()
+    stop = signals.stop_on_signals()
     with session.open_session(session.profile_from_args(args)) as zs:
         replayer = Replayer(zs, path, options, stop)
         replayer.check()

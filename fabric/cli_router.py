@@ -7,14 +7,12 @@ import dataclasses
 import json
 import logging
 import os
-import signal
 import sys
-import threading
 from typing import Any
 
 import zenoh
 
-from fabric import session
+from fabric import session, signals
 from fabric.router import Router
 
 
@@ -36,13 +34,11 @@ def run(args: argparse.Namespace) -> int:
     endpoints = json.loads(session.make_config(profile).get_json("listen/endpoints"))
     if isinstance(endpoints, dict):  # {router: [...], peer: [...]} in a config file
         endpoints = endpoints.get("router", [])
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = signals.stop_on_signals()
     with Router(profile) as router:
         where = " ".join(endpoints) or "zenoh's default endpoints"
         secure = f" ({profile.credentials.describe()})" if not profile.credentials.empty else ""
         print(f"router {router.zid} listening on {where}{secure}", flush=True)
-        stop.wait()
+        signals.wait(stop)
     print("router stopped", file=sys.stderr, flush=True)
     return 0

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
-from fabric import node_config
+from fabric import node_config, signals
 from fabric.supervisor import ENV_RESTART, Program, Start, Supervisor
 
 Event = tuple[str, str, int]  # ("exit", name, code) | ("signal", "", signum)
@@ -129,7 +129,7 @@ class Runner:
             self._spawn(start)
         while not self.sup.finished():
             try:
-                kind, name, value = self.events.get(timeout=self._timeout())
+                kind, name, value = signals.get(self.events, self._timeout())
             except queue.Empty:
                 kind, name, value = "tick", "", 0
             if kind == "exit":

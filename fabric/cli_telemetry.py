@@ -15,7 +15,7 @@ from typing import Any
 
 import msgspec
 
-from fabric import discovery, keys, session
+from fabric import discovery, keys, session, signals
 from fabric.client import Client
 from fabric.messages import Telemetry
 
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     keys.telemetry(keys.ALL, args.topic)  # validates the topic
     samples: queue.SimpleQueue[tuple[str, str, Telemetry] | None] = queue.SimpleQueue()
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: samples.put(None))
+        signal.signal(sig, lambda *_: samples.put(None))  # (signals.get lets it run)
     profile = session.profile_from_args(args)
     with session.open_session(profile) as zs:
         if args.vehicle != keys.ALL:
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         printed = 0
         while args.count == 0 or printed < args.count:
             try:
-                item = samples.get(timeout=args.timeout or None)
+                item = signals.get(samples, args.timeout or None)
             except queue.Empty:
                 client.close()
                 what = f"vehicle {args.vehicle}" if args.vehicle != keys.ALL else "any vehicle"

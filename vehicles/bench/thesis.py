@@ -21,7 +21,6 @@ import itertools
 import json
 import os
 import queue
-import signal
 import socket
 import sys
 import threading
@@ -30,7 +29,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from fabric import messages
+from fabric import messages, signals
 from vehicles import mavlink as mav
 from vehicles.agent.link import parse_endpoint
 
@@ -189,10 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     server.start()
     host, port = server.address
     print(f"thesis-tcp listening {host}:{port}", flush=True)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    stop.wait()
+    signals.wait(signals.stop_on_signals())
     sys.stdout.flush()
     os._exit(0)
 

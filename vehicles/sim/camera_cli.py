@@ -21,7 +21,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from fabric import keys, session
+from fabric import keys, session, signals
 
 log = logging.getLogger(__name__)
 REPORT_EVERY_S = 10.0
@@ -199,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
         try:
-            while not stop.wait(args.report_every or None):
+            while not signals.wait(stop, args.report_every or None):
                 print(shell.report(), flush=True)
         finally:
             shell.close()
