@@ -20,9 +20,20 @@ CHECK=0
 CERTS="$WORK/certs"
 PIDS=()
 
-cleanup() {
+cleanup() {  # Ctrl-C to each, newest first; what has not stopped 10 s later is killed
+  local status=$? deadline=$((SECONDS + 10)) stuck=0
   for ((i = ${#PIDS[@]} - 1; i >= 0; i--)); do kill -INT "${PIDS[i]}" 2>/dev/null || true; done
-  for pid in "${PIDS[@]}"; do wait "$pid" 2>/dev/null || true; done
+  for pid in "${PIDS[@]}"; do
+    while kill -0 "$pid" 2>/dev/null && ((SECONDS < deadline)); do sleep 0.1; done
+    if kill -0 "$pid" 2>/dev/null; then
+      echo "secure-fleet: $(ps -o args= -p "$pid" | cut -c1-80) did not stop on SIGINT: killed" >&2
+      kill -KILL "$pid" 2>/dev/null || true
+      stuck=1
+    fi
+    wait "$pid" 2>/dev/null || true
+  done
+  ((stuck)) && exit 1
+  exit "$status"
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
