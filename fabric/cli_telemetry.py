@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     keys.telemetry(keys.ALL, args.topic)  # validates the topic
     samples: queue.SimpleQueue[tuple[str, str, Telemetry] | None] = queue.SimpleQueue()
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: samples.put(None))  # (signals.get lets it run)
+        signal.signal(sig, lambda *_: samples.put(None))  # ends the loop below
     profile = session.profile_from_args(args)
     with session.open_session(profile) as zs:
         if args.vehicle != keys.ALL:

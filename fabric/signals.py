@@ -15,6 +15,7 @@ import queue
 import signal
 import threading
 import time
+from collections.abc import Iterator
 from typing import TypeVar
 
 POLL_S = 0.2
@@ -29,25 +30,28 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
-def wait(stop: threading.Event, timeout: float | None = None) -> bool:
-    """``stop.wait(timeout)`` that lets signal handlers run meanwhile: True once set."""
+def _slices(timeout: float | None) -> Iterator[float]:
+    """Waits of at most ``POLL_S`` that add up to ``timeout`` (forever when None), the
+    last one 0 (a final look)."""
     deadline = None if timeout is None else time.monotonic() + timeout
     while True:
         left = POLL_S if deadline is None else min(POLL_S, deadline - time.monotonic())
+        yield max(left, 0.0)
         if left <= 0.0:
-            return stop.is_set()
-        if stop.wait(left):
-            return True
+            return
+
+
+def wait(stop: threading.Event, timeout: float | None = None) -> bool:
+    """``stop.wait(timeout)`` that lets signal handlers run meanwhile: True once set."""
+    return any(stop.wait(left) for left in _slices(timeout))
 
 
 def get(items: queue.SimpleQueue[T], timeout: float | None = None) -> T:
     """``items.get(timeout=timeout)`` that lets signal handlers run meanwhile (raises
     ``queue.Empty`` when the timeout passes)."""
-    deadline = None if timeout is None else time.monotonic() + timeout
-    while True:
-        left = POLL_S if deadline is None else min(POLL_S, deadline - time.monotonic())
+    for left in _slices(timeout):
         try:
-            return items.get(timeout=max(left, 0.0))
+            return items.get(timeout=left)
         except queue.Empty:
-            if deadline is not None and time.monotonic() >= deadline:
-                raise
+            pass
+    raise queue.Empty
